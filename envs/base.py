@@ -1,0 +1,274 @@
+"""The scene every gazegoal task shares: two UR5e arms, a table and a stereo head camera pair.
+
+A task subclasses :class:`DualArmTask` and adds only what is its own: the objects (as raw MJCF,
+so that joints and equality constraints between objects are possible), its landmarks, success and
+sub-task signals. Everything else lives here:
+
+* robots: two UR5e in robosuite's "parallel" configuration (robot 0 is the right arm at -y, robot 1
+  the left arm at +y), default Robotiq grippers, OSC_POSE arms under the BASIC composite controller;
+* stepping at 10 Hz (``control_freq=10``), the recording rate of the paper;
+* ``head_left`` / ``head_right``: cameras 6.5 cm apart, above and behind the table between the arms,
+  looking at the workspace like the teleoperator's head-mounted display;
+* rendering: upright RGB images (robosuite renders OpenGL's bottom-up convention) at a small default
+  size, with the costly effects (MSAA, shadows, reflections) switched off for software rendering;
+* projection of world points into either camera, in float pixels of any frame size.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+import mujoco
+import numpy as np
+from robosuite.controllers import load_composite_controller_config
+from robosuite.environments.manipulation.two_arm_env import TwoArmEnv
+from robosuite.models.arenas import TableArena
+from robosuite.models.tasks import ManipulationTask
+from robosuite.utils.observables import Observable
+
+CAMERAS = ("head_left", "head_right")
+NOMINAL_FRAME = (1280, 720)  # (width, height) of the HMD frame in which gaze is expressed
+CONTROL_FREQ = 10
+HEAD_POS = np.array([-0.85, 0.0, 1.55])
+HEAD_TARGET = np.array([0.0, 0.0, 0.85])
+HEAD_FOVY = 45.0
+EYE_BASELINE = 0.065
+# The UR5e's default Robotiq85 cannot grasp a 3 cm cap in robosuite 1.5.2: self-contacts between its
+# finger links stop it at about 6 cm between the pads. The Panda parallel-jaw gripper closes fully
+# and opens to 8 cm, enough for the bottle.
+GRIPPER = "PandaGripper"
+
+
+def look_at_xyaxes(pos: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """MuJoCo ``xyaxes`` of a camera at ``pos`` looking at ``target`` with the world's z up."""
+    forward = (target - pos) / np.linalg.norm(target - pos)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    return np.concatenate([right, up])
+
+
+def controller_config() -> dict:
+    """BASIC composite controller, OSC_POSE arms taking deltas in the world frame.
+
+    robosuite's default reference frame is the robot base, which for the UR5e mount is turned
+    against the world; world-frame deltas let one plan serve both arms.
+    """
+    config = load_composite_controller_config(controller="BASIC")
+    for part in config["body_parts"].values():
+        if part.get("type") == "OSC_POSE":
+            part["input_ref_frame"] = "world"
+    return config
+
+
+def _fmt(values) -> str:
+    return " ".join(f"{v:.6g}" for v in values)
+
+
+class DualArmTask(TwoArmEnv):
+    """Base class of the gazegoal tasks.
+
+    Args:
+        image_size: (width, height) of the rendered stereo images.
+        render_images: create the offscreen renderer (needed for :meth:`render_stereo`).
+        horizon: maximum number of 10 Hz control steps per episode.
+        seed: seed of the environment's random generator (object placement).
+    """
+
+    table_full_size = (0.8, 1.0, 0.05)
+    table_offset = np.array([0.0, 0.0, 0.8])
+
+    def __init__(
+        self,
+        image_size: tuple[int, int] = (320, 180),
+        render_images: bool = False,
+        horizon: int = 600,
+        seed: int | None = None,
+        **kwargs,
+    ):
+        width, height = image_size
+        if width < 8 or height < 8:
+            raise ValueError(f"image_size must be at least 8x8 pixels, got {width}x{height}")
+        self.image_size = (int(width), int(height))
+        kwargs.setdefault("robots", ["UR5e", "UR5e"])
+        kwargs.setdefault("env_configuration", "parallel")
+        kwargs.setdefault("controller_configs", controller_config())
+        kwargs.setdefault("gripper_types", GRIPPER)
+        super().__init__(
+            has_renderer=False,
+            has_offscreen_renderer=render_images,
+            use_camera_obs=False,
+            control_freq=CONTROL_FREQ,
+            horizon=horizon,
+            ignore_done=True,
+            hard_reset=False,
+            seed=seed,
+            **kwargs,
+        )
+
+    # ---------------------------------------------------------------- what a task provides
+    def _object_xml(self) -> dict[str, list[str]]:
+        """MJCF snippets of the task's objects keyed by section: worldbody, equality, contact, asset."""
+        raise NotImplementedError
+
+    def _object_sensors(self) -> dict:
+        """Name -> callable returning the task's low-dimensional object state."""
+        return {}
+
+    def landmarks(self) -> dict[str, np.ndarray]:
+        """The gaze landmarks' current 3D points, in the task's landmark order."""
+        raise NotImplementedError
+
+    def glance_points(self) -> dict[str, np.ndarray]:
+        """Other scene points an operator may glance at."""
+        return {}
+
+    # ---------------------------------------------------------------- scene
+    def _load_model(self):
+        super()._load_model()
+        for robot, offset in zip(self.robots, (-0.25, 0.25)):
+            xpos = np.array(robot.robot_model.base_xpos_offset["table"](self.table_full_size[0]))
+            robot.robot_model.set_base_xpos(xpos + np.array([0.0, offset, 0.0]))
+
+        arena = TableArena(
+            table_full_size=self.table_full_size,
+            table_friction=(1.0, 5e-3, 1e-4),
+            table_offset=self.table_offset,
+        )
+        arena.set_origin([0, 0, 0])
+        for name, side in zip(CAMERAS, (1.0, -1.0)):
+            pos = HEAD_POS + np.array([0.0, side * EYE_BASELINE / 2, 0.0])
+            target = HEAD_TARGET + np.array([0.0, side * EYE_BASELINE / 2, 0.0])
+            arena.worldbody.append(
+                ET.Element(
+                    "camera",
+                    name=name,
+                    mode="fixed",
+                    pos=_fmt(pos),
+                    xyaxes=_fmt(look_at_xyaxes(pos, target)),
+                    fovy=f"{HEAD_FOVY}",
+                )
+            )
+
+        self.model = ManipulationTask(
+            mujoco_arena=arena,
+            mujoco_robots=[robot.robot_model for robot in self.robots],
+            mujoco_objects=[],
+        )
+        for section, snippets in self._object_xml().items():
+            parent = getattr(self.model, section)
+            for snippet in snippets:
+                parent.append(ET.fromstring(snippet))
+        self._cheap_rendering()
+
+    def _cheap_rendering(self):
+        """Software rendering is slow: no multisampling, shadows, reflections or skybox."""
+        root = self.model.root
+        visual = root.find("visual")
+        if visual is None:
+            visual = ET.SubElement(root, "visual")
+        quality = visual.find("quality")
+        if quality is None:
+            quality = ET.SubElement(visual, "quality")
+        quality.set("offsamples", "0")
+        quality.set("shadowsize", "0")
+        for material in self.model.asset.findall("material"):
+            material.set("reflectance", "0")
+        for texture in self.model.asset.findall("texture"):
+            if texture.get("type") == "skybox":
+                self.model.asset.remove(texture)
+
+    def _setup_observables(self):
+        observables = super()._setup_observables()
+        for name, fn in self._object_sensors().items():
+            def sensor(obs_cache, fn=fn):
+                return np.asarray(fn(), dtype=np.float64)
+
+            sensor.__modality__ = "object"
+            observables[name] = Observable(name=name, sensor=sensor, sampling_rate=self.control_freq)
+        return observables
+
+    # ---------------------------------------------------------------- handy state
+    def body_id(self, name: str) -> int:
+        return self.sim.model.body_name2id(name)
+
+    def eef_pos(self, arm: int) -> np.ndarray:
+        return np.array(self.sim.data.site_xpos[self.robots[arm].eef_site_id["right"]])
+
+    def eef_mat(self, arm: int) -> np.ndarray:
+        robot = self.robots[arm]
+        site = robot.eef_site_id["right"]
+        return np.array(self.sim.data.site_xmat[site]).reshape(3, 3)
+
+    def gripper(self, arm: int):
+        return self.robots[arm].gripper["right"]
+
+    def is_grasping(self, arm: int, geoms: list[str]) -> bool:
+        return bool(self._check_grasp(gripper=self.gripper(arm), object_geoms=geoms))
+
+    def get_state(self) -> np.ndarray:
+        """MuJoCo's flattened state (time, qpos, qvel): what the recorder stores per step."""
+        return np.array(self.sim.get_state().flatten())
+
+    def set_state(self, state: np.ndarray) -> None:
+        """Restore a recorded state, including whatever a task derives from it."""
+        self.sim.set_state_from_flattened(np.asarray(state, dtype=np.float64))
+        self._restore_derived_state()
+        self.sim.forward()
+
+    def _restore_derived_state(self) -> None:
+        """Hook for state that MuJoCo's flattened state omits (for example equality activations)."""
+
+    def is_unstable(self) -> bool:
+        data = self.sim.data
+        return not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))) or np.abs(
+            data.qvel
+        ).max() > 1e3
+
+    # ---------------------------------------------------------------- cameras
+    def camera_pose(self, camera: str) -> tuple[np.ndarray, np.ndarray]:
+        cam_id = self.sim.model.camera_name2id(camera)
+        return (
+            np.array(self.sim.data.cam_xpos[cam_id]),
+            np.array(self.sim.data.cam_xmat[cam_id]).reshape(3, 3),
+        )
+
+    def project(self, points: np.ndarray, frame: tuple[int, int] = NOMINAL_FRAME) -> np.ndarray:
+        """Project world points (..., 3) into both head cameras.
+
+        Returns (..., 4) float pixels [lx, ly, rx, ry] of an upright ``frame`` = (width, height)
+        image: x to the right, y down, (0, 0) the top-left corner of the top-left pixel.
+        """
+        width, height = frame
+        points = np.asarray(points, dtype=np.float64)
+        out = []
+        for camera in CAMERAS:
+            pos, mat = self.camera_pose(camera)
+            fovy = np.deg2rad(self.sim.model.cam_fovy[self.sim.model.camera_name2id(camera)])
+            focal = 0.5 * height / np.tan(fovy / 2)
+            local = (points - pos) @ mat  # camera frame: x right, y up, looking along -z
+            depth = -local[..., 2]
+            out.append(width / 2 + focal * local[..., 0] / depth)
+            out.append(height / 2 - focal * local[..., 1] / depth)
+        return np.stack(out, axis=-1)
+
+    def pixels_per_degree(self, frame: tuple[int, int] = NOMINAL_FRAME) -> float:
+        fovy = self.sim.model.cam_fovy[self.sim.model.camera_name2id(CAMERAS[0])]
+        return frame[1] / fovy
+
+    def render_stereo(self, size: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Upright RGB images (H, W, 3) uint8 of the left and right head cameras."""
+        if self.sim._render_context_offscreen is None:
+            raise RuntimeError("this environment was made with render_images=False; it cannot render")
+        width, height = size or self.image_size
+        left, right = (
+            np.ascontiguousarray(self.sim.render(camera_name=c, width=width, height=height)[::-1])
+            for c in CAMERAS
+        )
+        return left, right
+
+    def render_segmentation(self, camera: str, size: tuple[int, int] | None = None) -> np.ndarray:
+        """Upright (H, W) map of geom ids seen by ``camera`` (-1 where nothing is hit)."""
+        width, height = size or self.image_size
+        seg = self.sim.render(camera_name=camera, width=width, height=height, segmentation=True)[::-1]
+        return np.where(seg[..., 0] == mujoco.mjtObj.mjOBJ_GEOM, seg[..., 1], -1).astype(np.int64)
