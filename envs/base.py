@@ -94,6 +94,8 @@ class DualArmTask(TwoArmEnv):
         kwargs.setdefault("env_configuration", "parallel")
         kwargs.setdefault("controller_configs", controller_config())
         kwargs.setdefault("gripper_types", GRIPPER)
+        # robosuite draws joint noise from an unseeded generator; variation comes from the expert
+        kwargs.setdefault("initialization_noise", None)
         super().__init__(
             has_renderer=False,
             has_offscreen_renderer=render_images,

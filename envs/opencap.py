@@ -125,7 +125,8 @@ class OpenCap(DualArmTask):
     def _restore_derived_state(self):
         self._set_released(self.cap_turn >= RELEASE_ANGLE - RELEASE_SLACK)
 
-    def start_episode_from_current_state(self):
+    def start_episode(self):
+        """Remember where the bottle started (success needs it); call after any reset."""
         self._bottle_start = self.bottle_pos.copy()
 
     def _post_action(self, action):

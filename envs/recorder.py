@@ -1,0 +1,231 @@
+"""Collecting demonstrations: expert hands + oracle eyes, written to the gazegoal HDF5 layout.
+
+Demo ``i`` of a collection with seed ``S`` is attempted with seeds ``S, S+1, ...``; an attempt that
+fails the task's success check, or whose simulation goes unstable, is counted and the next seed is
+tried. Attempts run in worker processes, but demos are written by the main process in seed order,
+so the file depends only on ``--seed`` and ``--demos``, never on ``--workers``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+from tqdm import tqdm
+
+from gazegoal.dataset import demo_keys, write_demo
+
+from .base import CONTROL_FREQ, NOMINAL_FRAME
+from .expert import Expert
+from .oracle import GazeOracle, OperatorProfile
+from .opencap import OpenCap
+
+log = logging.getLogger(__name__)
+
+TASKS = {"OpenCap": OpenCap}
+MAX_STEPS = 600
+
+
+def make_task(name: str, **kwargs):
+    if name not in TASKS:
+        raise ValueError(f"unknown task {name!r}; known tasks: {', '.join(sorted(TASKS))}")
+    return TASKS[name](**kwargs)
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """'320x180' -> (320, 180)."""
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"bad image size {text!r}: expected WIDTHxHEIGHT, for example 320x180") from None
+    if width < 8 or height < 8 or width > 4096 or height > 4096:
+        raise ValueError(f"bad image size {text!r}: each side must be 8..4096 pixels")
+    return width, height
+
+
+@dataclass
+class Attempt:
+    seed: int
+    success: bool
+    reason: str = ""
+    data: dict | None = None
+    model_file: str = ""
+
+
+def run_episode(env, seed: int, profile: OperatorProfile, images: bool) -> Attempt:
+    """One demonstration attempt on an existing environment."""
+    env.rng = np.random.default_rng([seed, 0])  # the scene
+    rng = np.random.default_rng([seed, 1])  # the operator
+    env.reset()
+    env.start_episode()
+    oracle = GazeOracle(env, profile, rng)
+    expert = Expert(env, env.expert_plan(rng, oracle.reach_delays()))
+    rec: dict[str, list] = {k: [] for k in ("states", "actions", "rewards", "subtask", "gaze_landmark", "gaze_phase")}
+    rec["obs/gaze"] = []
+    obs_keys = None
+    obs = env._get_observations(force_update=True)
+    while not expert.done and len(rec["actions"]) < MAX_STEPS:
+        env.sim.forward()  # positions of the state about to be recorded, for eyes and cameras
+        rec["states"].append(env.get_state())
+        if obs_keys is None:
+            obs_keys = [k for k, v in obs.items() if np.ndim(v) == 1]
+            for key in obs_keys:
+                rec[f"obs/{key}"] = []
+            if images:
+                rec["obs/stereo_left_image"], rec["obs/stereo_right_image"] = [], []
+        for key in obs_keys:
+            rec[f"obs/{key}"].append(np.asarray(obs[key], dtype=np.float32))
+        if images:
+            left, right = env.render_stereo()
+            rec["obs/stereo_left_image"].append(left)
+            rec["obs/stereo_right_image"].append(right)
+        action = expert.act()
+        gaze, landmark, phase = oracle.step(expert.subtask)
+        rec["subtask"].append(min(expert.subtask, len(env.subtasks) - 1))
+        rec["gaze_landmark"].append(landmark)
+        rec["gaze_phase"].append(phase)
+        rec["obs/gaze"].append(gaze)
+        obs, reward, _, _ = env.step(action)
+        rec["actions"].append(action.astype(np.float32))
+        rec["rewards"].append(reward)
+        if env.is_unstable():
+            return Attempt(seed, False, "unstable simulation")
+    if expert.failed or not env._check_success():
+        return Attempt(seed, False, "expert failed the task")
+    data = {k: np.asarray(v) for k, v in rec.items()}
+    data["rewards"] = data["rewards"].astype(np.float32)
+    data["dones"] = np.zeros(len(data["actions"]), dtype=np.uint8)
+    data["dones"][-1] = 1
+    return Attempt(seed, True, data=data, model_file=env.sim.model.get_xml())
+
+
+_WORKER_ENV = None
+
+
+def _worker_attempt(args) -> Attempt:
+    task, seed, profile, image_size = args
+    global _WORKER_ENV
+    if _WORKER_ENV is None:
+        _WORKER_ENV = make_task(task, image_size=image_size or (320, 180), render_images=image_size is not None)
+    try:
+        return run_episode(_WORKER_ENV, seed, profile, images=image_size is not None)
+    except Exception as exc:  # a MuJoCo error is a failed attempt, not a failed collection
+        _WORKER_ENV = None
+        return Attempt(seed, False, f"simulation error: {exc}")
+
+
+def _check_resume(f: h5py.File, out: Path, meta: dict) -> None:
+    for key in ("task", "seed", "image_size", "operator"):
+        stored = f["data"].attrs.get(key)
+        if stored is not None and str(stored) != str(meta[key]):
+            raise ValueError(f"{out}: cannot resume: it was collected with {key}={stored}, not {meta[key]}")
+
+
+def collect(
+    task: str,
+    demos: int,
+    seed: int,
+    out: str | Path,
+    workers: int = 1,
+    image_size: tuple[int, int] | None = None,
+    resume: bool = False,
+    profile: OperatorProfile | None = None,
+) -> dict:
+    """Collect ``demos`` successful demonstrations into ``out``; returns a summary."""
+    if task not in TASKS:
+        raise ValueError(f"unknown task {task!r}; known tasks: {', '.join(sorted(TASKS))}")
+    if demos < 1:
+        raise ValueError(f"--demos must be at least 1, got {demos}")
+    profile = profile or OperatorProfile()
+    out = Path(out)
+    if out.exists() and not resume:
+        raise FileExistsError(f"{out} exists; pass --resume to continue it or choose another path")
+    if not out.parent.exists() or not os.access(out.parent, os.W_OK):
+        raise PermissionError(f"cannot write {out}: {out.parent} is missing or not writable")
+    meta = {
+        "task": task,
+        "seed": seed,
+        "image_size": json.dumps(list(image_size) if image_size else None),
+        "operator": json.dumps(profile.to_dict()),
+    }
+    failures: dict[str, int] = {}
+    with h5py.File(out, "a") as f:
+        if "data" in f:
+            _check_resume(f, out, meta)
+        else:
+            data = f.create_group("data")
+            for key, value in meta.items():
+                data.attrs[key] = value
+            data.attrs["total"] = 0
+            data.attrs["nominal_frame"] = list(NOMINAL_FRAME)
+            data.attrs["control_freq"] = CONTROL_FREQ
+            data.attrs["env_args"] = json.dumps(
+                {"env_name": task, "type": 1, "env_kwargs": {"image_size": list(image_size or (320, 180))}}
+            )
+        done = demo_keys(f)
+        next_seed = max((int(f["data"][k].attrs["seed"]) for k in done), default=seed - 1) + 1
+        attempts = int(f["data"].attrs.get("attempts", 0))
+        bar = tqdm(total=demos, initial=len(done), desc=f"collect {task}", unit="demo")
+        pool = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
+        try:
+            while len(done) < demos:
+                batch = list(range(next_seed, next_seed + max(workers, demos - len(done))))
+                jobs = [(task, s, profile, image_size) for s in batch]
+                results = pool.map(_worker_attempt, jobs) if pool else map(_worker_attempt, jobs)
+                for attempt in results:
+                    next_seed = attempt.seed + 1
+                    attempts += 1
+                    if attempt.success:
+                        index = len(done)
+                        write_demo(f, index, attempt.data, {"seed": attempt.seed, "model_file": attempt.model_file})
+                        done.append(f"demo_{index}")
+                        bar.update(1)
+                    else:
+                        failures[attempt.reason] = failures.get(attempt.reason, 0) + 1
+                        log.info("seed %d discarded: %s", attempt.seed, attempt.reason)
+                    f["data"].attrs["attempts"] = attempts
+                    f["data"].attrs["failures"] = attempts - len(done)
+                    bar.set_postfix(success=f"{len(done) / max(attempts, 1):.0%}")
+                    if len(done) >= demos:
+                        break
+        finally:
+            bar.close()
+            if pool:
+                pool.shutdown(wait=False, cancel_futures=True)
+    return {"demos": len(done), "attempts": attempts, "failures": failures, "out": str(out)}
+
+
+def render_dataset(path: str | Path, image_size: tuple[int, int]) -> int:
+    """Add stereo images to a dataset by replaying its stored states; returns frames rendered."""
+    path = Path(path)
+    frames = 0
+    with h5py.File(path, "a") as f:
+        keys = demo_keys(f)
+        if not keys:
+            raise ValueError(f"{path}: the dataset holds no complete demo")
+        env = make_task(str(f["data"].attrs["task"]), image_size=image_size, render_images=True)
+        env.reset()
+        for key in tqdm(keys, desc="render", unit="demo"):
+            group = f["data"][key]
+            images = [env_render(env, s) for s in np.asarray(group["states"])]
+            for side, index in (("left", 0), ("right", 1)):
+                name = f"obs/stereo_{side}_image"
+                if name in group:
+                    del group[name]
+                stack = np.stack([im[index] for im in images])
+                group.create_dataset(name, data=stack, compression="gzip", track_times=False)
+            frames += len(images)
+            f.flush()
+        f["data"].attrs["image_size"] = json.dumps(list(image_size))
+    return frames
+
+
+def env_render(env, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    env.set_state(state)
+    return env.render_stereo()

@@ -1,0 +1,172 @@
+"""The project's HDF5 dataset: robomimic's layout plus gaze, and the authors' per-demo files.
+
+Layout of a gazegoal dataset (robomimic's, see its docs)::
+
+    data                      attrs: total, env_args (JSON), task, seed, operator (JSON),
+                                     nominal_frame [W, H], control_freq, failures
+    data/demo_<i>             attrs: num_samples, seed, model_file, complete
+        states    (T, S)      MuJoCo flattened state before each action
+        actions   (T, 14)     per arm: dx dy dz, axis-angle, gripper
+        rewards, dones (T,)
+        subtask       (T,)    ground-truth sub-task index
+        gaze_landmark (T,)    landmark actually fixated (-1: glance elsewhere or blink)
+        gaze_phase    (T,)    landmark attended (its changes are the true gaze transitions)
+        obs/<key>             low-dimensional observations (robot proprioception, object poses)
+        obs/gaze      (T, 4)  float32 [lx, ly, rx, ry] in pixels of the nominal frame, NaN = blink
+        obs/stereo_left_image, obs/stereo_right_image (T, H, W, 3) uint8 RGB, when rendered
+        subtask_boundaries    [0, b1, ..., T] written by ``gazegoal segment`` (attrs: parameters)
+
+A demo is written whole and flagged ``complete`` last, then the file is flushed: a collection that
+is interrupted keeps every finished demo, and a half-written one is recognised and dropped.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+NOMINAL_FRAME = (1280, 720)
+
+
+class DatasetError(ValueError):
+    """A dataset that cannot be used, with the file, demo and key at fault."""
+
+
+@dataclass
+class Demo:
+    """What the segmenter and the goal schemes need of one demonstration."""
+
+    name: str
+    gaze: np.ndarray  # (T, 4) pixels of ``frame``
+    frame: tuple[int, int] = NOMINAL_FRAME
+    left_images: np.ndarray | None = None  # (T, H, W, 3) RGB
+    right_images: np.ndarray | None = None
+    gaze_phase: np.ndarray | None = None  # ground truth where known
+    subtask: np.ndarray | None = None
+    extra: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.gaze)
+
+
+def demo_keys(f: h5py.File) -> list[str]:
+    """Complete demos in index order."""
+    if "data" not in f:
+        return []
+    keys = [k for k in f["data"] if k.startswith("demo_") and f["data"][k].attrs.get("complete", False)]
+    return sorted(keys, key=lambda k: int(k.split("_")[1]))
+
+
+def write_demo(f: h5py.File, index: int, demo: dict, attrs: dict) -> None:
+    """Append one demo; ``demo`` maps dataset paths (``obs/gaze``) to arrays."""
+    name = f"demo_{index}"
+    if name in f["data"]:
+        del f["data"][name]  # a half-written leftover of an interrupted run
+    group = f["data"].create_group(name)
+    for key, value in demo.items():
+        value = np.asarray(value)
+        compression = "gzip" if value.dtype == np.uint8 and value.ndim == 4 else None
+        group.create_dataset(key, data=value, compression=compression, track_times=False)
+    for key, value in attrs.items():
+        group.attrs[key] = value
+    group.attrs["num_samples"] = len(demo["actions"])
+    group.attrs["complete"] = True
+    f["data"].attrs["total"] = int(f["data"].attrs.get("total", 0)) + len(demo["actions"])
+    f.flush()
+
+
+def load_demos(path: str | Path, images: bool = False) -> list[Demo]:
+    """Read a gazegoal HDF5 file or a folder of the authors' per-demo ``.h5`` files."""
+    path = Path(path)
+    if path.is_dir():
+        return load_authors_folder(path, images=images)
+    if not path.exists():
+        raise DatasetError(f"{path}: no such dataset")
+    demos = []
+    with h5py.File(path, "r") as f:
+        keys = demo_keys(f)
+        if not keys:
+            raise DatasetError(f"{path}: the dataset holds no complete demo")
+        frame = tuple(int(v) for v in f["data"].attrs.get("nominal_frame", NOMINAL_FRAME))
+        for key in keys:
+            group = f["data"][key]
+            if "obs/gaze" not in group:
+                raise DatasetError(f"{path}: data/{key} has no obs/gaze")
+            gaze = np.asarray(group["obs/gaze"], dtype=np.float64)
+            left = right = None
+            if images:
+                if "obs/stereo_left_image" not in group:
+                    raise DatasetError(
+                        f"{path}: data/{key} has no obs/stereo_left_image: features need images "
+                        f"(add them with `gazegoal render {path} --images WxH`)"
+                    )
+                left = np.asarray(group["obs/stereo_left_image"])
+                right = np.asarray(group["obs/stereo_right_image"])
+            demos.append(
+                Demo(
+                    name=key,
+                    gaze=gaze,
+                    frame=frame,
+                    left_images=left,
+                    right_images=right,
+                    gaze_phase=np.asarray(group["gaze_phase"]) if "gaze_phase" in group else None,
+                    subtask=np.asarray(group["subtask"]) if "subtask" in group else None,
+                )
+            )
+    return demos
+
+
+def load_authors_folder(folder: Path, images: bool = False) -> list[Demo]:
+    """The released code's format: one ``.h5`` per demo, ``left_img``/``right_img`` BGR, ``gaze``."""
+    files = sorted(folder.glob("*.h5"))
+    if not files:
+        raise DatasetError(f"{folder}: no .h5 demo files")
+    demos = []
+    for file in files:
+        with h5py.File(file, "r") as f:
+            if "gaze" not in f:
+                raise DatasetError(f"{file}: no 'gaze' dataset")
+            gaze = np.asarray(f["gaze"], dtype=np.float64)
+            if "left_img" not in f:
+                raise DatasetError(f"{file}: no 'left_img' dataset (needed for the frame size)")
+            height, width = f["left_img"].shape[1:3]
+            left = right = None
+            if images:
+                left = np.asarray(f["left_img"])[..., ::-1].copy()  # stored BGR
+                right = np.asarray(f["right_img"])[..., ::-1].copy()
+        demos.append(Demo(name=file.name, gaze=gaze, frame=(width, height), left_images=left, right_images=right))
+    return demos
+
+
+def write_boundaries(path: str | Path, results: dict[str, "object"], params: dict) -> None:
+    """Store segmentations, replacing only an earlier segmentation.
+
+    In a gazegoal file: ``data/<demo>/subtask_boundaries`` with the parameters and status in its
+    attrs (invalid demos get an empty array and their reason). In the authors' folder:
+    ``change_steps`` in each valid demo's file, as their code does.
+    """
+    path = Path(path)
+    if path.is_dir():
+        for name, result in results.items():
+            with h5py.File(path / name, "a") as f:
+                if "change_steps" in f:
+                    del f["change_steps"]
+                if result.ok:
+                    f.create_dataset("change_steps", data=np.asarray(result.boundaries, dtype=np.int64))
+        return
+    with h5py.File(path, "a") as f:
+        for name, result in results.items():
+            group = f["data"][name]
+            if "subtask_boundaries" in group:
+                del group["subtask_boundaries"]
+            data = np.asarray(result.boundaries if result.ok else [], dtype=np.int64)
+            ds = group.create_dataset("subtask_boundaries", data=data)
+            ds.attrs["params"] = json.dumps(params)
+            ds.attrs["status"] = "ok" if result.ok else "invalid"
+            ds.attrs["reason"] = result.reason
+            ds.attrs["theta_pos"] = result.theta_pos
+            ds.attrs["theta_feat"] = result.theta_feat

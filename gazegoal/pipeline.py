@@ -1,0 +1,93 @@
+"""Dataset in, boundaries out: loads demos, computes features when asked, runs the segmenter,
+writes the result back and reports it."""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .dataset import load_demos, write_boundaries
+from .metrics import accuracy, minority, true_transitions
+from .segment import GazeSegmenter, SegmenterConfig, median_filter, prepare_gaze
+
+
+@dataclass
+class Report:
+    dataset: str
+    config: SegmenterConfig
+    target: int | None
+    names: list[str]
+    results: list
+    clipped: dict[str, int] = field(default_factory=dict)
+    truth: list | None = None
+
+    def summary(self) -> str:
+        counts = Counter(r.n_segments for r in self.results if r.ok)
+        invalid = [(n, r.reason) for n, r in zip(self.names, self.results) if not r.ok]
+        lines = [
+            f"{self.dataset}: {len(self.results)} demos, target segments {self.target}",
+            "segment counts: " + ", ".join(f"{c}: {n}" for c, n in sorted(counts.items())),
+            f"minority demos: {sum(minority(self.boundaries()))}",
+            f"invalid demos: {len(invalid)}" + "".join(f"\n  {n}: {why}" for n, why in invalid),
+        ]
+        if any(self.clipped.values()):
+            lines.append("gaze samples outside the frame (clipped): "
+                         + ", ".join(f"{n}: {c}" for n, c in self.clipped.items() if c))
+        if self.truth is not None:
+            acc = accuracy(self.boundaries(), self.truth)
+            lines.append(
+                f"against the oracle's transitions: {acc.correct_count}/{acc.demos} right count, "
+                f"mean |error| {acc.mean_abs_error:.2f} steps, F1@2 {acc.f1:.3f}"
+            )
+        return "\n".join(lines)
+
+    def boundaries(self) -> list[np.ndarray | None]:
+        return [r.boundaries if r.ok else None for r in self.results]
+
+    def to_json(self) -> dict:
+        return {
+            "dataset": self.dataset,
+            "config": self.config.to_dict(),
+            "target_segments": self.target,
+            "demos": {
+                n: {"boundaries": r.boundaries.tolist(), "theta_pos": r.theta_pos, "theta_feat": r.theta_feat,
+                    "status": "ok" if r.ok else "invalid", "reason": r.reason}
+                for n, r in zip(self.names, self.results)
+            },
+        }
+
+
+def compute_features(demos, config: SegmenterConfig, pretrained, cache_dir=None):
+    from .features import ClipFeatures
+
+    extractor = ClipFeatures(pretrained=pretrained, cache_dir=cache_dir)
+    out = []
+    for demo in demos:
+        gaze, _ = prepare_gaze(demo.gaze, demo.frame, demo.name)
+        filtered = median_filter(gaze, config.window, config.window_mode)
+        out.append(extractor.demo_features(demo, filtered, config.crop, config.window))
+    return out
+
+
+def segment_dataset(path, config: SegmenterConfig, clip_pretrained="laion2b_s34b_b79k", write=True) -> Report:
+    path = Path(path)
+    demos = load_demos(path, images=config.use_feat)
+    features = None
+    if config.use_feat:
+        cache = (path if path.is_dir() else path.parent) / ".gazegoal_cache"
+        features = compute_features(demos, config, clip_pretrained, cache_dir=cache)
+    segmenter = GazeSegmenter(config)
+    scores = segmenter.scores(demos, features)
+    segmenter.fit(demos, scores=scores)
+    results = segmenter.predict(demos, scores=scores)
+    names = [d.name for d in demos]
+    if write:
+        write_boundaries(path, dict(zip(names, results)), config.to_dict())
+    truth = None
+    if all(d.gaze_phase is not None for d in demos):
+        truth = [true_transitions(d.gaze_phase) for d in demos]
+    return Report(str(path), config, segmenter.target_, names, results,
+                  {s.name: s.clipped for s in scores}, truth)

@@ -1,0 +1,315 @@
+"""Gaze-guided task decomposition (Takizawa, Ohmura and Kuniyoshi 2025), in numpy.
+
+The method, step by step, as the authors' released implementation runs it:
+
+1. **Median filter.** Gaze [lx, ly, rx, ry] is rounded to integers, clipped to the frame and
+   median-filtered per coordinate over the window [t - w, t + w] (2w + 1 samples, truncated at the
+   ends). The paper's Eq. 3 writes [t - w/2, t + w/2]; the published defaults (w = 20) were tuned
+   with the wider window, so that is the default and ``window_mode="paper"`` gives Eq. 3. Missing
+   samples (NaN, blinks) are ignored inside a window; a window with none carries the last value.
+2. **Change scores.** s_pos[t] = ||g[t] - g[t-1]|| over the four coordinates;
+   s_feat[t] = mean over eyes of (-log(1 + cos(f[t-1], f[t]) + 1e-6) + log 2); s[0] = 0.
+3. **Detection.** Every step whose enabled scores strictly exceed their thresholds is a candidate
+   (the last step never is). Runs of candidates are thinned: while a segment is shorter than
+   ``min_seg`` (and more than one interior boundary remains) the shortest segment (first on ties)
+   loses a boundary: the first segment its right one, the last its left one, any other the one with
+   the lower combined score theta_pos * s_pos + theta_feat * s_feat (the left one on ties).
+   Boundaries are ``[0, b1, ..., T]``: b_k is the first step of sub-task k.
+4. **Refinement** (Algorithm 1). The target count is the mode of the segment counts at the default
+   thresholds (the smaller on ties). Each demo starts from the defaults and moves both thresholds
+   by 1 % of their defaults per iteration, down while it has too few segments, up while too many,
+   stopping at the first exact match; after 500 iterations it is invalid.
+
+Resolution: thresholds are given for the nominal 1280x720 frame. Gaze in a frame of another width
+scales theta_pos (and the crop) by width / 1280; ``scale_theta_pos=False`` keeps the released
+code's behaviour, which scales only the crop.
+
+The module knows nothing of simulators or neural networks: visual features arrive as arrays.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+
+NOMINAL_WIDTH = 1280
+
+
+@dataclass(frozen=True)
+class SegmenterConfig:
+    """The method's hyperparameters; defaults are the paper's (theta_feat: the released code's)."""
+
+    window: int = 20
+    theta_pos: float = 50.0
+    theta_feat: float = 0.04
+    crop: int = 256
+    min_seg: int | None = None  # None: round(1.5 * window)
+    use_pos: bool = True
+    use_feat: bool = True
+    refine: bool = True
+    max_iter: int = 500
+    step: float = 0.01  # fraction of the default thresholds per refinement iteration
+    window_mode: str = "released"  # or "paper" (Eq. 3: [t - w/2, t + w/2])
+    scale_theta_pos: bool = True
+
+    def __post_init__(self):
+        if self.window < 1:
+            raise ValueError(f"window must be >= 1, got {self.window}")
+        if not (self.use_pos or self.use_feat):
+            raise ValueError("at least one of use_pos and use_feat must be enabled")
+        if self.window_mode not in ("released", "paper"):
+            raise ValueError(f"window_mode must be 'released' or 'paper', got {self.window_mode!r}")
+        if self.theta_pos < 0 or self.theta_feat < 0:
+            raise ValueError("thresholds must be non-negative")
+
+    @property
+    def min_segment(self) -> int:
+        return int(round(1.5 * self.window)) if self.min_seg is None else int(self.min_seg)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class Segmentation:
+    """One demo's result."""
+
+    boundaries: np.ndarray  # [0, b1, ..., T]
+    theta_pos: float
+    theta_feat: float
+    ok: bool = True
+    reason: str = ""
+    iterations: int = 0
+
+    @property
+    def n_segments(self) -> int:
+        return len(self.boundaries) - 1
+
+
+# ------------------------------------------------------------------------------------ filtering
+def prepare_gaze(gaze: np.ndarray, frame: tuple[int, int], name: str = "demo") -> tuple[np.ndarray, int]:
+    """Round and clip gaze to the frame as the released code does; returns (gaze, clipped count)."""
+    gaze = np.asarray(gaze, dtype=np.float64)
+    if gaze.ndim != 2 or gaze.shape[1] != 4:
+        raise ValueError(f"{name}: gaze must have shape (T, 4) [lx, ly, rx, ry], got {gaze.shape}")
+    valid = np.isfinite(gaze).all(axis=1)
+    if not valid.any():
+        raise ValueError(f"{name}: every gaze sample is missing (NaN)")
+    width, height = frame
+    limits = np.array([width, height, width, height], dtype=np.float64)
+    rounded = np.round(gaze)
+    outside = valid & ((rounded < 0) | (rounded > limits)).any(axis=1)
+    clipped = np.clip(rounded, 0, limits)
+    clipped[~valid] = np.nan
+    return clipped, int(outside.sum())
+
+
+def median_filter(gaze: np.ndarray, window: int, mode: str = "released") -> np.ndarray:
+    """Per-coordinate running median ignoring NaN; empty windows carry the last filtered value."""
+    half_lo, half_hi = (window, window) if mode == "released" else (window // 2, window - window // 2)
+    n = len(gaze)
+    padded = np.full((n + half_lo + half_hi, gaze.shape[1]), np.nan)
+    padded[half_lo : half_lo + n] = gaze
+    windows = np.lib.stride_tricks.sliding_window_view(padded, half_lo + half_hi + 1, axis=0)
+    empty = np.isnan(windows).all(axis=2)
+    with np.errstate(all="ignore"):
+        filtered = np.nanmedian(np.where(empty[..., None], 0.0, windows), axis=2)
+    filtered[empty] = np.nan
+    for t in range(n):  # carry forward (and back, for a leading gap) over empty windows
+        if np.isnan(filtered[t]).any():
+            filtered[t] = filtered[t - 1] if t > 0 else np.nan
+    first = np.flatnonzero(~np.isnan(filtered).any(axis=1))
+    filtered[: first[0]] = filtered[first[0]]
+    return filtered
+
+
+# ------------------------------------------------------------------------------------ scores
+def position_score(filtered: np.ndarray) -> np.ndarray:
+    score = np.zeros(len(filtered))
+    score[1:] = np.linalg.norm(np.diff(filtered, axis=0), axis=1)
+    return score
+
+
+def feature_score(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """Visual change of the gaze crops between consecutive steps (features need not be unit norm)."""
+    def cosine(f):
+        f = f / np.linalg.norm(f, axis=1, keepdims=True)
+        return np.sum(f[1:] * f[:-1], axis=1)
+
+    score = np.zeros(len(left))
+    eyes = [-np.log(1 + cosine(f) + 1e-6) + np.log(2) for f in (left, right)]
+    score[1:] = 0.5 * (eyes[0] + eyes[1])
+    return score
+
+
+# ------------------------------------------------------------------------------------ detection
+def thin(candidates: np.ndarray, strength: np.ndarray, n: int, min_seg: int) -> np.ndarray:
+    """The released thinning of candidate steps into boundaries [0, ..., n]."""
+    bounds = [0, *candidates.tolist(), n]
+    while len(bounds) > 3:
+        lengths = np.diff(bounds)
+        k = int(np.argmin(lengths))
+        if lengths[k] >= min_seg:
+            break
+        if k == 0:
+            del bounds[1]
+        elif k == len(lengths) - 1:
+            del bounds[-2]
+        else:
+            left, right = bounds[k], bounds[k + 1]
+            del bounds[k if strength[left] <= strength[right] else k + 1]
+    return np.asarray(bounds, dtype=np.int64)
+
+
+def detect(
+    s_pos: np.ndarray, s_feat: np.ndarray, theta_pos: float, theta_feat: float, config: SegmenterConfig
+) -> np.ndarray:
+    """Boundaries [0, b1, ..., T] at the given thresholds."""
+    n = len(s_pos)
+    passing = np.ones(n, dtype=bool)
+    if config.use_pos:
+        passing &= s_pos > theta_pos
+    if config.use_feat:
+        passing &= s_feat > theta_feat
+    passing[-1] = False
+    strength = theta_pos * s_pos + theta_feat * s_feat
+    return thin(np.flatnonzero(passing), strength, n, config.min_segment)
+
+
+def threshold_at(default: float, j: int, step: float) -> float:
+    """Threshold after a net ``j`` refinement steps (linear steps of ``step`` x the default)."""
+    return default + j * (step * default)
+
+
+class _Counter:
+    """Detection at integer refinement offsets ``j``, computing the thinning once per candidate set.
+
+    Candidates only change where some step's score crosses a threshold, so the counts along a
+    refinement walk repeat; the candidate set at offset j is identified by the number of steps
+    still passing, which is monotone in j.
+    """
+
+    def __init__(self, s_pos, s_feat, theta_pos, theta_feat, config):
+        self.s_pos, self.s_feat, self.config = s_pos, s_feat, config
+        self.theta = (theta_pos, theta_feat)
+        self._by_key: dict[int, np.ndarray] = {}
+
+    def thresholds(self, j: int) -> tuple[float, float]:
+        return (threshold_at(self.theta[0], j, self.config.step), threshold_at(self.theta[1], j, self.config.step))
+
+    def boundaries(self, j: int) -> np.ndarray:
+        tp, tf = self.thresholds(j)
+        passing = np.ones(len(self.s_pos), dtype=bool)
+        if self.config.use_pos:
+            passing &= self.s_pos > tp
+        if self.config.use_feat:
+            passing &= self.s_feat > tf
+        passing[-1] = False
+        key = int(passing.sum())
+        if key not in self._by_key:
+            self._by_key[key] = detect(self.s_pos, self.s_feat, tp, tf, self.config)
+        return self._by_key[key]
+
+
+def refine(
+    s_pos: np.ndarray, s_feat: np.ndarray, target: int, config: SegmenterConfig, theta_pos: float
+) -> Segmentation:
+    """Algorithm 1 for one demo: walk both thresholds until the demo has ``target`` segments."""
+    counter = _Counter(s_pos, s_feat, theta_pos, config.theta_feat, config)
+    j, seen = 0, set()
+    for iteration in range(config.max_iter + 1):
+        bounds = counter.boundaries(j)
+        count = len(bounds) - 1
+        if count == target:
+            tp, tf = counter.thresholds(j)
+            return Segmentation(bounds, tp, tf, iterations=iteration)
+        if j in seen:  # the walk is deterministic: a revisited offset means it oscillates forever
+            break
+        seen.add(j)
+        j += -1 if count < target else 1
+    tp, tf = counter.thresholds(0)
+    return Segmentation(
+        counter.boundaries(0), tp, tf, ok=False,
+        reason=f"no thresholds within {config.max_iter} steps give {target} segments",
+        iterations=config.max_iter,
+    )
+
+
+@dataclass
+class Scores:
+    """A demo's change scores and filtered gaze."""
+
+    name: str
+    filtered: np.ndarray
+    s_pos: np.ndarray
+    s_feat: np.ndarray
+    theta_pos: float  # theta_pos for this demo's frame
+    clipped: int = 0
+
+
+class GazeSegmenter:
+    """The estimator: ``fit`` learns the target segment count, ``predict`` segments demos.
+
+    Example::
+
+        seg = GazeSegmenter(window=20, theta_pos=50, use_feat=False).fit(demos)
+        for result in seg.predict(demos):
+            print(result.boundaries, result.ok, result.reason)
+
+    ``demos`` are :class:`gazegoal.dataset.Demo` (``gaze``, ``frame``); visual features are passed
+    as ``features`` = one (left, right) pair of (T, D) arrays per demo, from any extractor.
+    """
+
+    def __init__(self, config: SegmenterConfig | None = None, **overrides):
+        self.config = replace(config or SegmenterConfig(), **overrides)
+        self.target_: int | None = None
+        self.counts_: Counter | None = None
+
+    def scores(self, demos, features=None) -> list[Scores]:
+        config = self.config
+        if not demos:
+            raise ValueError("no demos to segment")
+        if config.use_feat and features is None:
+            raise ValueError("use_feat=True needs features (or set use_feat=False)")
+        out = []
+        for i, demo in enumerate(demos):
+            name = getattr(demo, "name", f"demo {i}")
+            gaze, clipped = prepare_gaze(demo.gaze, demo.frame, name)
+            if len(gaze) <= config.window:
+                raise ValueError(f"{name}: {len(gaze)} steps is not longer than the window ({config.window})")
+            filtered = median_filter(gaze, config.window, config.window_mode)
+            s_pos = position_score(filtered)
+            if features is not None:
+                left, right = features[i]
+                if len(left) != len(gaze) or len(right) != len(gaze):
+                    raise ValueError(f"{name}: {len(left)}/{len(right)} feature rows for {len(gaze)} gaze steps")
+                s_feat = feature_score(np.asarray(left, float), np.asarray(right, float))
+            else:
+                s_feat = np.zeros(len(gaze))
+            scale = demo.frame[0] / NOMINAL_WIDTH if config.scale_theta_pos else 1.0
+            out.append(Scores(name, filtered, s_pos, s_feat, config.theta_pos * scale, clipped))
+        return out
+
+    def _detect_default(self, s: Scores) -> np.ndarray:
+        return detect(s.s_pos, s.s_feat, s.theta_pos, self.config.theta_feat, self.config)
+
+    def fit(self, demos, features=None, scores: list[Scores] | None = None) -> "GazeSegmenter":
+        scores = scores or self.scores(demos, features)
+        self.counts_ = Counter(len(self._detect_default(s)) - 1 for s in scores)
+        top = max(self.counts_.values())
+        self.target_ = min(c for c, n in self.counts_.items() if n == top)
+        return self
+
+    def predict(self, demos, features=None, scores: list[Scores] | None = None) -> list[Segmentation]:
+        scores = scores or self.scores(demos, features)
+        if not self.config.refine:
+            return [Segmentation(self._detect_default(s), s.theta_pos, self.config.theta_feat) for s in scores]
+        if self.target_ is None:
+            raise RuntimeError("call fit() before predict() when refine=True")
+        return [refine(s.s_pos, s.s_feat, self.target_, self.config, s.theta_pos) for s in scores]
+
+    def fit_predict(self, demos, features=None) -> list[Segmentation]:
+        scores = self.scores(demos, features)
+        return self.fit(demos, scores=scores).predict(demos, scores=scores)
