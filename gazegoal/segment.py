@@ -188,13 +188,13 @@ class _Counter:
 
     Candidates only change where some step's score crosses a threshold, so the counts along a
     refinement walk repeat; the candidate set at offset j is identified by the number of steps
-    still passing, which is monotone in j.
+    still passing, which is monotone in j (and the sign of the thresholds, which orders thinning).
     """
 
     def __init__(self, s_pos, s_feat, theta_pos, theta_feat, config):
         self.s_pos, self.s_feat, self.config = s_pos, s_feat, config
         self.theta = (theta_pos, theta_feat)
-        self._by_key: dict[int, np.ndarray] = {}
+        self._by_key: dict[tuple, np.ndarray] = {}
 
     def thresholds(self, j: int) -> tuple[float, float]:
         return (threshold_at(self.theta[0], j, self.config.step), threshold_at(self.theta[1], j, self.config.step))
@@ -207,7 +207,8 @@ class _Counter:
         if self.config.use_feat:
             passing &= self.s_feat > tf
         passing[-1] = False
-        key = int(passing.sum())
+        # below -100 % the thresholds turn negative and the thinning's ranking flips with them
+        key = (int(passing.sum()), float(np.sign(threshold_at(1.0, j, self.config.step))))
         if key not in self._by_key:
             self._by_key[key] = detect(self.s_pos, self.s_feat, tp, tf, self.config)
         return self._by_key[key]
