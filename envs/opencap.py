@@ -15,6 +15,8 @@ off. MuJoCo's flattened state does not hold equality activations, so the release
 from the hinge angle whenever a recorded state is restored (the hinge cannot turn back once the weld
 is gone: nothing drives it).
 
+robosuite's renderer hides collision geoms (group 0), so every object also has visual geoms (group 1).
+
 Sub-tasks (ground truth, as the paper found them): 0 the right arm reaches, grasps and holds the
 bottle (ends when the hold is confirmed); 1 the left arm reaches the cap, grasps, unscrews and lifts
 it (ends at success).
@@ -42,6 +44,7 @@ THREAD_FRICTION = 0.08  # N m of thread friction torque
 SUCCESS_LIFT = 0.05
 MAX_TILT = np.deg2rad(15)
 MAX_SHIFT = 0.05
+VISUAL = 'contype="0" conaffinity="0" group="1" mass="0"'
 
 
 class OpenCap(DualArmTask):
@@ -64,6 +67,10 @@ class OpenCap(DualArmTask):
                 mass="0.15" friction="0.6 0.005 0.0001" rgba="0.55 0.75 0.85 1" condim="4"/>
           <geom name="opencap_bottle_neck" type="cylinder" size="0.013 0.012" pos="0 0 {NECK_TOP - 0.012}"
                 mass="0.01" rgba="0.55 0.75 0.85 1"/>
+          <geom name="opencap_bottle_visual" type="cylinder" size="{r} {h / 2}" pos="0 0 {h / 2}" {VISUAL}
+                rgba="0.55 0.75 0.85 1"/>
+          <geom name="opencap_neck_visual" type="cylinder" size="0.013 0.012" pos="0 0 {NECK_TOP - 0.012}" {VISUAL}
+                rgba="0.55 0.75 0.85 1"/>
           <geom name="opencap_bottle_label" type="box" size="0.004 0.022 0.035" pos="{r - 0.002} 0 0.09"
                 contype="0" conaffinity="0" group="1" mass="0" rgba="0.9 0.15 0.1 1"/>
           <geom name="opencap_bottle_label_band" type="cylinder" size="{r + 0.0005} 0.006" pos="0 0 0.05"
@@ -80,6 +87,8 @@ class OpenCap(DualArmTask):
           <freejoint name="opencap_cap_joint"/>
           <geom name="opencap_cap_geom" type="cylinder" size="{CAP_RADIUS} {CAP_HALF_HEIGHT}" mass="0.01"
                 friction="1.5 0.02 0.001" condim="4" rgba="0.1 0.55 0.2 1"/>
+          <geom name="opencap_cap_visual" type="cylinder" size="{CAP_RADIUS} {CAP_HALF_HEIGHT}" {VISUAL}
+                rgba="0.1 0.55 0.2 1"/>
           <geom name="opencap_cap_mark" type="box" size="0.003 0.003 0.008" pos="{CAP_RADIUS} 0 0"
                 contype="0" conaffinity="0" group="1" mass="0" rgba="1 1 1 1"/>
         </body>"""

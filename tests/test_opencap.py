@@ -1,0 +1,237 @@
+"""OpenCap in the physics: the expert, the thread, the gaze oracle and the recorder."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from gazegoal.dataset import demo_keys, load_demos
+from gazegoal.envs.expert import Confirm, Expert, Move, Wait, gripper_frame
+from gazegoal.envs.opencap import OpenCap
+from gazegoal.envs.oracle import GazeOracle, OperatorProfile
+from gazegoal.envs.recorder import collect, render_dataset
+from gazegoal.metrics import true_transitions
+from gazegoal.segment import GazeSegmenter
+
+from conftest import IMAGE_SIZE
+
+
+@pytest.fixture(scope="module")
+def env():
+    return OpenCap(render_images=True, image_size=(320, 180))
+
+
+def reset(env, seed):
+    env.rng = np.random.default_rng([seed, 0])
+    env.reset()
+    env.start_episode()
+
+
+def run(env, plan, steps):
+    expert = Expert(env, plan)
+    for _ in range(steps):
+        if expert.done:
+            break
+        env.step(expert.act())
+    return expert
+
+
+def grasp_cap_plan(then):
+    down = gripper_frame([0, 0, -1], [0, 1, 0])
+    return [
+        Move(1, lambda e: (e.cap_pos + [0, 0, 0.07], down), grip=-1, tol=0.015),
+        Move(1, lambda e: (e.cap_pos + [0, 0, -0.002], down), grip=-1, speed=0.15),
+        Move(1, lambda e: (e.cap_pos + [0, 0, -0.002], down), grip=1, pause=6),
+        Confirm(lambda e: e.cap_grasped()),
+        *then(down),
+    ]
+
+
+def test_cap_cannot_be_lifted_before_it_is_unscrewed(env):
+    reset(env, 0)
+    plan = grasp_cap_plan(lambda down: [Move(1, lambda e: (e.eef_pos(1) + [0, 0, 0.1], down), grip=1, speed=0.2)])
+    expert = run(env, plan, 150)
+    assert not expert.failed
+    assert not env.released
+    assert np.linalg.norm(env.cap_pos - env.neck_pos) < 0.01
+    assert not env._check_success()
+
+
+def test_twisting_an_unheld_bottle_disturbs_it(env):
+    reset(env, 1)
+    yaw0 = Rotation.from_matrix(env.bottle_mat).as_euler("zyx")[0]
+
+    def twist(down):
+        return [
+            Move(1, lambda e, a=a: (e.eef_pos(1), Rotation.from_euler("z", a).as_matrix() @ down), grip=1,
+                 rot_tol=0.1, max_steps=12)
+            for a in np.arange(0.3, 2.5, 0.3)
+        ]
+
+    run(env, grasp_cap_plan(twist), 200)
+    yaw = Rotation.from_matrix(env.bottle_mat).as_euler("zyx")[0]
+    turned = abs((yaw - yaw0 + np.pi) % (2 * np.pi) - np.pi)
+    assert turned > np.deg2rad(20) or env.bottle_tilt() > np.deg2rad(20)
+    assert env.cap_turn < np.pi / 2, "the thread should barely turn when the bottle turns with the cap"
+
+
+def test_gaze_lands_on_the_landmark_in_both_eyes(env):
+    reset(env, 2)
+    env.sim.forward()
+    quiet = OperatorProfile(bias_deg=0, jitter_deg=0, blink_per_s=0, glance_per_s=0, lookahead_prob=0)
+    oracle = GazeOracle(env, quiet, np.random.default_rng(0))
+    gaze, landmark, phase = oracle.step(subtask=0)
+    assert landmark == phase == 0
+    bodies = {"bottle": env.bottle_id, "cap": env.cap_id}  # the label is a geom of the bottle too
+    width, height = env.image_size
+    for name, point in env.landmarks().items():
+        pixels = env.project(point, frame=(width, height))
+        for eye, camera in enumerate(("head_left", "head_right")):
+            seg = env.render_segmentation(camera)
+            x, y = pixels[2 * eye : 2 * eye + 2]
+            geom = seg[int(y), int(x)]
+            assert geom >= 0 and env.sim.model.geom_bodyid[geom] == bodies[name], (name, camera, x, y)
+    nominal = env.project(env.landmarks()["bottle"])
+    np.testing.assert_allclose(gaze, nominal, atol=1e-3)
+
+
+def test_expert_succeeds_and_oracle_leads_the_hand(dataset):
+    path, summary = dataset
+    assert summary["demos"] == 2
+    with h5py.File(path) as f:
+        for key in demo_keys(f):
+            g = f["data"][key]
+            subtask = np.asarray(g["subtask"])
+            phase = np.asarray(g["gaze_phase"])
+            assert np.all(np.diff(subtask) >= 0) and set(subtask) == {0, 1}
+            (switch,) = true_transitions(phase)
+            assert switch == np.flatnonzero(np.diff(subtask))[0] + 1 + 1  # one step of latency
+            left_eef = np.asarray(g["obs/robot1_eef_pos"])
+            speed = np.linalg.norm(np.diff(left_eef, axis=0), axis=1)
+            onset = switch + np.flatnonzero(speed[switch:] > 0.004)[0]
+            assert 3 <= onset - switch <= 9, "the eyes lead the left hand's reach by 0.3-0.8 s"
+            assert g.attrs["num_samples"] == len(subtask)
+            assert np.asarray(g["rewards"])[-1] == 1.0
+
+
+def test_blinks_are_nan(dataset):
+    path, _ = dataset
+    with h5py.File(path) as f:
+        for key in demo_keys(f):
+            g = f["data"][key]
+            gaze = np.asarray(g["obs/gaze"])
+            blink = np.isnan(gaze).any(axis=1)
+            assert np.all(np.isnan(gaze[blink]))
+            np.testing.assert_array_equal(np.asarray(g["gaze_landmark"])[blink], -1)
+
+
+def test_schema(dataset):
+    path, _ = dataset
+    with h5py.File(path) as f:
+        data = f["data"]
+        assert data.attrs["task"] == "OpenCap" and list(data.attrs["nominal_frame"]) == [1280, 720]
+        total = 0
+        for key in demo_keys(f):
+            g = data[key]
+            t = g.attrs["num_samples"]
+            total += t
+            assert g["states"].shape[0] == t and g["actions"].shape == (t, 14)
+            assert g["obs/gaze"].shape == (t, 4) and g["obs/gaze"].dtype == np.float32
+            assert g["obs/stereo_left_image"].shape == (t, IMAGE_SIZE[1], IMAGE_SIZE[0], 3)
+            assert g["obs/stereo_left_image"].dtype == np.uint8
+            for k in ("rewards", "dones", "subtask", "gaze_landmark", "gaze_phase", "obs/bottle_pos", "obs/cap_pos"):
+                assert len(g[k]) == t, k
+            assert "<mujoco" in g.attrs["model_file"]
+        assert data.attrs["total"] == total
+
+
+def test_render_from_states_equals_live_images(dataset, tmp_path):
+    path, _ = dataset
+    copy = tmp_path / "copy.hdf5"
+    copy.write_bytes(path.read_bytes())
+    with h5py.File(copy, "a") as f:
+        live = {k: np.asarray(f["data"][k]["obs/stereo_left_image"]) for k in demo_keys(f)}
+        for k in demo_keys(f):
+            del f["data"][k]["obs/stereo_left_image"]
+    render_dataset(copy, IMAGE_SIZE)
+    with h5py.File(copy) as f:
+        for k in demo_keys(f):
+            np.testing.assert_array_equal(np.asarray(f["data"][k]["obs/stereo_left_image"]), live[k])
+
+
+def test_segmentation_recovers_the_oracle_transitions(dataset):
+    path, _ = dataset
+    demos = load_demos(path)
+    results = GazeSegmenter(use_feat=False).fit_predict(demos)
+    for demo, result in zip(demos, results):
+        assert result.ok
+        truth = true_transitions(demo.gaze_phase)
+        assert len(result.boundaries) - 2 == len(truth)
+        assert np.all(np.abs(result.boundaries[1:-1] - truth) <= 2)
+
+
+def test_same_seed_same_data(tmp_path):
+    a, b = tmp_path / "a.hdf5", tmp_path / "b.hdf5"
+    collect("OpenCap", demos=1, seed=11, out=a)
+    collect("OpenCap", demos=1, seed=11, out=b, workers=2)
+    with h5py.File(a) as fa, h5py.File(b) as fb:
+        assert demo_keys(fa) == demo_keys(fb)
+        for key in demo_keys(fa):
+            ga, gb = fa["data"][key], fb["data"][key]
+            names = []
+            ga.visit(lambda n: names.append(n) if isinstance(ga[n], h5py.Dataset) else None)
+            for name in names:
+                assert np.asarray(ga[name]).tobytes() == np.asarray(gb[name]).tobytes(), name
+
+
+def test_resume_after_a_killed_collection(tmp_path):
+    out = tmp_path / "killed.hdf5"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gazegoal.cli", "collect", "--demos", "5", "--seed", "20", "--out", str(out),
+         "--no-images"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    deadline = time.time() + 240
+    while time.time() < deadline:
+        time.sleep(1)
+        try:
+            with h5py.File(out, "r", locking=False) as f:
+                if len(demo_keys(f)) >= 1:
+                    break
+        except (OSError, KeyError):
+            continue
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    with h5py.File(out) as f:
+        kept = len(demo_keys(f))
+        seeds = [int(f["data"][k].attrs["seed"]) for k in demo_keys(f)]
+    assert 1 <= kept < 5
+    collect("OpenCap", demos=kept + 1, seed=20, out=out, resume=True)
+    with h5py.File(out) as f:
+        keys = demo_keys(f)
+        resumed = [int(f["data"][k].attrs["seed"]) for k in keys]
+    assert len(keys) == kept + 1
+    assert resumed[:kept] == seeds and len(set(resumed)) == len(resumed)
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["collect", "--task", "Nope", "--out", "{tmp}/x.hdf5"], "known tasks: OpenCap"),
+        (["collect", "--images", "12by4", "--out", "{tmp}/x.hdf5"], "bad image size"),
+        (["collect", "--out", "{tmp}/exists.hdf5"], "pass --resume"),
+        (["collect", "--out", "/proc/nope/x.hdf5"], "cannot write"),
+    ],
+)
+def test_collect_bad_input(argv, message, tmp_path, capsys):
+    from gazegoal.cli import main
+
+    (tmp_path / "exists.hdf5").write_bytes(b"")
+    assert main([a.format(tmp=tmp_path) for a in argv]) == 2
+    assert message in capsys.readouterr().err
