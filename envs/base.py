@@ -31,7 +31,7 @@ NOMINAL_FRAME = (1280, 720)  # (width, height) of the HMD frame in which gaze is
 CONTROL_FREQ = 10
 HEAD_POS = np.array([-0.85, 0.0, 1.55])
 HEAD_TARGET = np.array([0.0, 0.0, 0.85])
-HEAD_FOVY = 45.0
+HEAD_FOVY = 32.0
 EYE_BASELINE = 0.065
 # The UR5e's default Robotiq85 cannot grasp a 3 cm cap in robosuite 1.5.2: self-contacts between its
 # finger links stop it at about 6 cm between the pads. The Panda parallel-jaw gripper closes fully

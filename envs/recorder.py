@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -172,7 +173,9 @@ def collect(
         next_seed = max((int(f["data"][k].attrs["seed"]) for k in done), default=seed - 1) + 1
         attempts = int(f["data"].attrs.get("attempts", 0))
         bar = tqdm(total=demos, initial=len(done), desc=f"collect {task}", unit="demo")
-        pool = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
+        # forkserver: workers must not inherit the open (and locked) HDF5 file
+        context = multiprocessing.get_context("forkserver")
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=context) if workers > 1 else None
         try:
             while len(done) < demos:
                 batch = list(range(next_seed, next_seed + max(workers, demos - len(done))))
@@ -197,7 +200,7 @@ def collect(
         finally:
             bar.close()
             if pool:
-                pool.shutdown(wait=False, cancel_futures=True)
+                pool.shutdown(wait=True, cancel_futures=True)
     return {"demos": len(done), "attempts": attempts, "failures": failures, "out": str(out)}
 
 

@@ -235,3 +235,36 @@ def test_collect_bad_input(argv, message, tmp_path, capsys):
     (tmp_path / "exists.hdf5").write_bytes(b"")
     assert main([a.format(tmp=tmp_path) for a in argv]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_segment_command_writes_only_the_boundaries(dataset, tmp_path, capsys):
+    from gazegoal.cli import main
+
+    path, _ = dataset
+    copy = tmp_path / "seg.hdf5"
+    copy.write_bytes(path.read_bytes())
+    report = tmp_path / "seg.json"
+    assert main(["segment", str(copy), "--no-feat", "--json", str(report)]) == 0
+    assert main(["segment", str(copy), "--no-feat"]) == 0  # replaces the earlier segmentation
+    out = capsys.readouterr().out
+    assert "target segments 2" in out and "2/2 right count" in out
+    with h5py.File(path) as a, h5py.File(copy) as b:
+        for key in demo_keys(a):
+            ga, gb = a["data"][key], b["data"][key]
+            assert set(gb) - set(ga) == {"subtask_boundaries"}
+            np.testing.assert_array_equal(ga["obs/gaze"], gb["obs/gaze"])
+            bounds = np.asarray(gb["subtask_boundaries"])
+            assert bounds[0] == 0 and bounds[-1] == ga.attrs["num_samples"] and len(bounds) == 3
+    assert report.exists()
+
+
+def test_segment_with_random_weight_clip_features(dataset, tmp_path):
+    from gazegoal.cli import main
+
+    path, _ = dataset
+    copy = tmp_path / "feat.hdf5"
+    copy.write_bytes(path.read_bytes())
+    assert main(["segment", str(copy), "--clip-pretrained", "none", "--window", "10"]) == 0
+    with h5py.File(copy) as f:
+        for key in demo_keys(f):
+            assert "subtask_boundaries" in f["data"][key]

@@ -1,0 +1,68 @@
+"""CLIP gaze-crop features end to end, with random weights (no model hub here)."""
+
+import numpy as np
+import pytest
+
+from gazegoal.dataset import Demo
+from gazegoal.features import ClipFeatures, crop_images
+from gazegoal.segment import GazeSegmenter
+
+
+def test_crops_are_zero_padded_outside_the_image():
+    images = np.full((2, 20, 30, 3), 200, dtype=np.uint8)
+    crops = crop_images(images, np.array([[0, 0], [15, 10]]), 8)
+    assert crops.shape == (2, 8, 8, 3)
+    assert np.all(crops[0, :4, :4] == 0) and np.all(crops[0, 4:, 4:] == 200)
+    assert np.all(crops[1] == 200)
+
+
+@pytest.fixture(scope="module")
+def clip():
+    return ClipFeatures(pretrained=None, batch_size=16)
+
+
+def two_scene_demo(n=60, switch=30):
+    """Gaze on a red patch, then on a blue one elsewhere in the image."""
+    frame = (1280, 720)
+    images = np.zeros((n, 72, 128, 3), dtype=np.uint8)
+    images[:, 10:40, 10:40] = [220, 30, 30]
+    images[:, 30:70, 80:120] = [30, 30, 220]
+    gaze = np.zeros((n, 4))
+    gaze[:switch] = [250, 250, 250, 250]
+    gaze[switch:] = [1000, 500, 1000, 500]
+    return Demo("demo_0", gaze, frame, left_images=images, right_images=images.copy())
+
+
+def test_features_are_unit_norm_and_see_the_gaze_shift(clip, tmp_path):
+    demo = two_scene_demo()
+    seg = GazeSegmenter(window=5)
+    (scores,) = seg.scores([demo], features=[(np.ones((60, 4)), np.ones((60, 4)))])
+    left, right = clip.demo_features(demo, scores.filtered, crop=256, window=5)
+    assert left.shape == (60, 512) and right.shape == (60, 512)
+    np.testing.assert_allclose(np.linalg.norm(left, axis=1), 1, atol=1e-4)
+    (scores,) = seg.scores([demo], features=[(left, right)])
+    assert int(np.argmax(scores.s_feat)) == 30
+    (result,) = GazeSegmenter(window=5, theta_feat=float(scores.s_feat[30]) / 2).fit_predict(
+        [demo], features=[(left, right)]
+    )
+    np.testing.assert_array_equal(result.boundaries, [0, 30, 60])
+
+
+def test_cache_returns_the_same_features(tmp_path):
+    demo = two_scene_demo(20, 10)
+    filtered = demo.gaze
+    clip = ClipFeatures(pretrained=None, batch_size=8, cache_dir=tmp_path)
+    first = clip.demo_features(demo, filtered, 256, 5)
+    assert len(list(tmp_path.glob("*.npz"))) == 1
+    second = clip.demo_features(demo, filtered, 256, 5)
+    np.testing.assert_array_equal(first[0], second[0])
+
+
+def test_features_need_images(clip):
+    demo = Demo("demo_4", np.zeros((20, 4)))
+    with pytest.raises(ValueError, match="demo_4: features need images"):
+        clip.demo_features(demo, demo.gaze, 256, 5)
+    demo = two_scene_demo(20, 10)
+    demo.right_images = demo.right_images[:5]
+    with pytest.raises(ValueError, match="20 left / 5 right images for 20 gaze"):
+        clip.demo_features(demo, demo.gaze, 256, 5)
