@@ -184,32 +184,54 @@ def threshold_at(default: float, j: int, step: float) -> float:
 
 
 class _Counter:
-    """Detection at integer refinement offsets ``j``, computing the thinning once per candidate set.
+    """Detection at integer refinement offsets ``j``, thinning once per candidate set.
 
-    Candidates only change where some step's score crosses a threshold, so the counts along a
-    refinement walk repeat; the candidate set at offset j is identified by the number of steps
-    still passing, which is monotone in j (and the sign of the thresholds, which orders thinning).
+    Both thresholds rise with j, so the candidate set shrinks monotonically: each step has a last
+    offset at which it still passes, and the set at offset j is "the steps whose last offset is at
+    least j". A refinement walk therefore needs one sorted array and a binary search per
+    iteration, and a thinning only when the set changes.
     """
 
     def __init__(self, s_pos, s_feat, theta_pos, theta_feat, config):
         self.s_pos, self.s_feat, self.config = s_pos, s_feat, config
         self.theta = (theta_pos, theta_feat)
+        bound = config.max_iter + 2
+        last = np.full(len(s_pos), bound, dtype=np.int64)
+        if config.use_pos:
+            last = np.minimum(last, self._last_offsets(s_pos, theta_pos, bound))
+        if config.use_feat:
+            last = np.minimum(last, self._last_offsets(s_feat, theta_feat, bound))
+        last[-1] = -bound - 1  # the last step is never a boundary
+        self._sorted_last = np.sort(last)
         self._by_key: dict[tuple, np.ndarray] = {}
+
+    def _last_offsets(self, scores: np.ndarray, default: float, bound: int) -> np.ndarray:
+        """Per step, the largest j in [-bound, bound] with score > threshold_at(default, j), else -bound-1.
+
+        A closed-form estimate, then corrected with the very comparison ``detect`` makes, so
+        floating-point rounding cannot make the two disagree.
+        """
+        step = self.config.step
+        if default == 0:
+            return np.where(scores > 0, bound, -bound - 1)
+        j = np.clip(np.floor((scores / default - 1) / step), -bound, bound).astype(np.int64)
+        for _ in range(4):
+            up = (j < bound) & (scores > threshold_at(default, j + 1, step))
+            down = (j >= -bound) & ~(scores > threshold_at(default, j, step))
+            if not (up.any() or down.any()):
+                break
+            j = j + up - down
+        return j
 
     def thresholds(self, j: int) -> tuple[float, float]:
         return (threshold_at(self.theta[0], j, self.config.step), threshold_at(self.theta[1], j, self.config.step))
 
     def boundaries(self, j: int) -> np.ndarray:
-        tp, tf = self.thresholds(j)
-        passing = np.ones(len(self.s_pos), dtype=bool)
-        if self.config.use_pos:
-            passing &= self.s_pos > tp
-        if self.config.use_feat:
-            passing &= self.s_feat > tf
-        passing[-1] = False
+        passing = len(self._sorted_last) - int(np.searchsorted(self._sorted_last, j, side="left"))
         # below -100 % the thresholds turn negative and the thinning's ranking flips with them
-        key = (int(passing.sum()), float(np.sign(threshold_at(1.0, j, self.config.step))))
+        key = (passing, float(np.sign(threshold_at(1.0, j, self.config.step))))
         if key not in self._by_key:
+            tp, tf = self.thresholds(j)
             self._by_key[key] = detect(self.s_pos, self.s_feat, tp, tf, self.config)
         return self._by_key[key]
 

@@ -23,9 +23,12 @@ def main():
     demos = []
     for i in range(280):
         lengths = rng.integers(80, 120, size=3)
-        gaze, _ = synthetic_gaze(rng, LANDMARKS, lengths, blinks=2, glances=2)
+        # operators differ: the gaze jumps of some demos fall below the default threshold
+        scale = rng.uniform(0.15, 1.0)
+        landmarks = [LANDMARKS[0] + scale * (p - LANDMARKS[0]) for p in LANDMARKS]
+        gaze, _ = synthetic_gaze(rng, landmarks, lengths, blinks=2, glances=2)
         demos.append(Demo(f"demo_{i}", gaze[:300]))
-    seg = GazeSegmenter(use_feat=False, theta_pos=80)  # a high threshold: many demos need refining
+    seg = GazeSegmenter(use_feat=False)
     scores = seg.scores(demos)
     seg.fit(demos, scores=scores)
     t0 = time.perf_counter()
