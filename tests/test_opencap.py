@@ -1,6 +1,5 @@
 """OpenCap in the physics: the expert, the thread, the gaze oracle and the recorder."""
 
-import os
 import signal
 import subprocess
 import sys
@@ -12,7 +11,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from gazegoal.dataset import demo_keys, load_demos
-from gazegoal.envs.expert import Confirm, Expert, Move, Wait, gripper_frame
+from gazegoal.envs.expert import Confirm, Expert, Move, gripper_frame
 from gazegoal.envs.opencap import OpenCap
 from gazegoal.envs.oracle import GazeOracle, OperatorProfile
 from gazegoal.envs.recorder import collect, render_dataset
