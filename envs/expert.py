@@ -73,26 +73,21 @@ def rotation_delta(current: np.ndarray, target: np.ndarray) -> np.ndarray:
 class Expert:
     """Follows a plan on a :class:`~envs.base.DualArmTask`.
 
-    ``subtask`` counts the :class:`Confirm` steps passed; ``onsets[k]`` is the step at which the
-    first move after the k-th confirmation (or the start) began: the hand's reach onset, which the
-    gaze oracle must lead.
+    ``subtask`` counts the :class:`Confirm` steps passed: the ground-truth sub-task index.
     """
 
     def __init__(self, env, plan: list):
         self.env = env
         self.plan = list(plan)
         self.index = 0
-        self.step_count = 0
         self.subtask = 0
         self.failed = False
-        self.onsets: list[int] = []
         self._hold = [(env.eef_pos(a), env.eef_mat(a)) for a in (0, 1)]
         self._grip = [-1.0, -1.0]
         self._started = False
         self._elapsed = 0
         self._streak = 0
         self._target = None
-        self._awaiting_onset = True
 
     @property
     def done(self) -> bool:
@@ -120,9 +115,6 @@ class Expert:
                     self._target = step.target(self.env)
                     self._hold[step.arm] = self._target
                     self._grip[step.arm] = step.grip
-                    if self._awaiting_onset:
-                        self.onsets.append(self.step_count)
-                        self._awaiting_onset = False
                 pos, mat = self._target
                 err = np.linalg.norm(pos - self.env.eef_pos(step.arm))
                 rot_err = np.linalg.norm(rotation_delta(self.env.eef_mat(step.arm), mat))
@@ -141,7 +133,6 @@ class Expert:
                 self._streak = self._streak + 1 if step.check(self.env) else 0
                 if self._streak >= step.steps:
                     self.subtask += 1
-                    self._awaiting_onset = True
                     self._advance()
                     continue
                 if self._elapsed >= step.max_steps:
@@ -150,7 +141,6 @@ class Expert:
                     break
             break
         self._elapsed += 1
-        self.step_count += 1
         actions = []
         for arm in (0, 1):
             pos, mat = self._hold[arm]

@@ -23,7 +23,7 @@ is interrupted keeps every finished demo, and a half-written one is recognised a
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
@@ -47,7 +47,6 @@ class Demo:
     right_images: np.ndarray | None = None
     gaze_phase: np.ndarray | None = None  # ground truth where known
     subtask: np.ndarray | None = None
-    extra: dict = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.gaze)
