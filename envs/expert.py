@@ -21,6 +21,7 @@ from scipy.spatial.transform import Rotation
 POS_SCALE = 0.05  # OSC_POSE output_max for position (m per step at action 1)
 ROT_SCALE = 0.5  # ... and for rotation (rad per step)
 
+
 Target = Callable[[object], tuple[np.ndarray, np.ndarray]]
 
 

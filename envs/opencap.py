@@ -52,6 +52,15 @@ class OpenCap(DualArmTask):
 
     subtasks = ("hold_bottle", "remove_cap")
     landmark_names = ("bottle", "cap")
+    # goal space: observation key -> tolerance (max abs difference) for "reached"
+    goal_spec = {
+        "robot0_eef_pos": 0.03,
+        "robot1_eef_pos": 0.03,
+        "robot0_gripper_qpos": 0.01,
+        "robot1_gripper_qpos": 0.01,
+        "bottle_pos": 0.02,
+        "cap_pos": 0.02,
+    }
 
     def __init__(self, **kwargs):
         self._released = False
@@ -115,7 +124,7 @@ class OpenCap(DualArmTask):
     def _reset_internal(self):
         super()._reset_internal()
         x = self.rng.uniform(-0.12, -0.03)
-        y = self.rng.uniform(-0.06, 0.03)
+        y = self.rng.uniform(0.0, 0.06)  # further right, the left forearm meets the right upper arm
         yaw = self.rng.uniform(-np.pi, np.pi)
         quat_wxyz = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
         bottle_pos = np.array([x, y, self.table_offset[2]])

@@ -1,0 +1,24 @@
+"""gazegoal: gaze-guided task decomposition for goal-conditioned imitation learning.
+
+Importing the package registers the Gymnasium ids ``GazeGoal-OpenCap`` (string entry points, so
+robosuite is imported only when an environment is made)::
+
+    import gymnasium as gym
+    import gazegoal  # noqa: F401  (or gym.make("gazegoal:GazeGoal-OpenCap"))
+    env = gym.make("GazeGoal-OpenCap")
+"""
+
+import gymnasium as gym
+
+__version__ = "0.1.0"
+
+TASKS = ("OpenCap",)
+
+for _task in TASKS:
+    if f"GazeGoal-{_task}" not in gym.registry:
+        gym.register(
+            f"GazeGoal-{_task}",
+            entry_point="gazegoal.envs.registration:make_env",
+            kwargs={"task": _task},
+            max_episode_steps=400,
+        )

@@ -169,3 +169,51 @@ def write_boundaries(path: str | Path, results: dict[str, "object"], params: dic
             ds.attrs["reason"] = result.reason
             ds.attrs["theta_pos"] = result.theta_pos
             ds.attrs["theta_feat"] = result.theta_feat
+
+
+def load_episodes(path, space, scheme: str, task: str | None = None, names: list[str] | None = None):
+    """Demos of a gazegoal dataset as goal-source episodes: ``(episodes, skipped)``.
+
+    ``scheme`` decides the boundaries: ``gaze`` reads ``subtask_boundaries`` (demos whose
+    segmentation is invalid are skipped and counted), ``oracle`` derives them from ``subtask``.
+    """
+    from .goals import boundaries_from_subtask, check_scheme
+    from .wrappers import Episode
+
+    check_scheme(scheme)
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(f"{path}: no such dataset")
+    episodes, skipped = [], 0
+    with h5py.File(path, "r") as f:
+        keys = demo_keys(f)
+        if not keys:
+            raise DatasetError(f"{path}: the dataset holds no complete demo")
+        stored_task = str(f["data"].attrs.get("task", ""))
+        if task is not None and stored_task != task:
+            raise DatasetError(f"{path} holds {stored_task or 'unknown'} demos, not {task}")
+        if names is not None:
+            unknown = sorted(set(names) - set(keys))
+            if unknown:
+                raise DatasetError(f"{path}: no demos named {unknown}")
+            keys = [k for k in keys if k in names]
+        for key in keys:
+            group = f["data"][key]
+            obs = {k: np.asarray(group[f"obs/{k}"]) for k in space.keys if f"obs/{k}" in group}
+            goals = space.vector(obs)
+            boundaries = None
+            if scheme == "gaze":
+                if "subtask_boundaries" not in group:
+                    raise DatasetError(
+                        f"{path}: data/{key} has no subtask_boundaries; run `gazegoal segment {path}` first"
+                    )
+                if group["subtask_boundaries"].attrs.get("status") != "ok":
+                    skipped += 1
+                    continue
+                boundaries = np.asarray(group["subtask_boundaries"])
+            elif scheme == "oracle":
+                boundaries = boundaries_from_subtask(np.asarray(group["subtask"]))
+            episodes.append(Episode(key, goals, boundaries, np.asarray(group["states"][0])))
+    if not episodes:
+        raise DatasetError(f"{path}: every demo's segmentation is invalid ({skipped} skipped)")
+    return episodes, skipped

@@ -1,0 +1,62 @@
+"""A gazegoal task as a plain Gymnasium environment with Dict observations of float32 arrays.
+
+robosuite's own GymWrapper returns float64 observations under a float32 space, which both
+Gymnasium's and SB3's env checkers reject; this adapter casts, seeds the task's generator from
+``reset(seed=...)``, and can start an episode from a recorded simulator state
+(``reset(options={"state": ...})``), which is how held-out demos are replayed.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from .recorder import make_task
+
+
+class TaskEnv(gym.Env):
+    """Gymnasium view of a :class:`~envs.base.DualArmTask`; the reward is task success (0/1)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, task: str = "OpenCap", image_size=(320, 180), render_mode: str | None = None):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.task_name, self.render_mode = task, render_mode
+        self.task = make_task(task, image_size=tuple(image_size), render_images=render_mode is not None)
+        self.task.reset()
+        obs = self._observe()
+        self.observation_space = gym.spaces.Dict(
+            {k: gym.spaces.Box(-np.inf, np.inf, v.shape, np.float32) for k, v in obs.items()}
+        )
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (self.task.action_dim,), np.float32)
+        self.goal_spec = dict(self.task.goal_spec)
+
+    def _observe(self) -> dict:
+        obs = self.task._get_observations(force_update=True)
+        return {k: np.asarray(v, dtype=np.float32) for k, v in obs.items() if np.ndim(v) == 1}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.task.rng = np.random.default_rng([int(self.np_random.integers(2**31)), 0])
+        self.task.reset()
+        state = (options or {}).get("state")
+        if state is not None:
+            self.task.set_state(state)
+        self.task.start_episode()
+        return self._observe(), {"success": False}
+
+    def step(self, action):
+        self.task.step(np.asarray(action, dtype=np.float64))
+        success = bool(self.task._check_success())
+        unstable = bool(self.task.is_unstable())
+        return self._observe(), float(success), success, unstable, {"success": success, "unstable": unstable}
+
+    def render(self):
+        if self.render_mode == "rgb_array":
+            self.task.sim.forward()
+            return self.task.render_stereo()[0]
+        return None
+
+    def close(self):
+        self.task.close()

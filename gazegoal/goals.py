@@ -1,0 +1,86 @@
+"""Sub-goal frames: for each step of a demo, the frame the policy should reach next.
+
+Goal schemes (the step t lies in sub-task k, whose steps are [b_k, b_{k+1})):
+
+* ``gaze``: b from the gaze segmentation; the goal is the last frame of sub-task k,
+  b_{k+1} - 1 (for the last sub-task, the demo's final frame);
+* ``oracle``: the same from the recorded ground-truth sub-task indices (the upper bound);
+* ``fixed``: the frame H steps ahead, clipped at the end (robomimic's HBC, SuSIE);
+* ``final``: the last frame; ``none``: no goal.
+
+A frame becomes a goal vector in a :class:`GoalSpace`: by default low-dimensional and
+object-centric (both end-effector positions, both grippers, the task's object positions), computed
+by the same function from any observation, so ``achieved_goal`` and ``desired_goal`` compare like
+with like.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SCHEMES = ("gaze", "oracle", "fixed", "final", "none")
+
+
+@dataclass(frozen=True)
+class GoalSpace:
+    """Which observation keys make a goal, and how close counts as reached (per key, max-abs)."""
+
+    keys: tuple[str, ...]
+    tolerances: tuple[float, ...]
+
+    @classmethod
+    def from_spec(cls, spec: dict[str, float]) -> "GoalSpace":
+        return cls(tuple(spec), tuple(float(v) for v in spec.values()))
+
+    def sizes(self, obs: dict) -> list[int]:
+        return [int(np.asarray(obs[k]).shape[-1]) for k in self.keys]
+
+    def vector(self, obs: dict) -> np.ndarray:
+        """Goal vector(s) of one observation dict or of arrays with a leading time axis."""
+        missing = [k for k in self.keys if k not in obs]
+        if missing:
+            raise KeyError(f"observation lacks goal keys {missing}")
+        return np.concatenate([np.asarray(obs[k], dtype=np.float32) for k in self.keys], axis=-1)
+
+    def tolerance_vector(self, sizes: list[int]) -> np.ndarray:
+        return np.concatenate([np.full(n, tol, dtype=np.float32) for n, tol in zip(sizes, self.tolerances)])
+
+
+def check_scheme(scheme: str, horizon: int = 10) -> None:
+    if scheme not in SCHEMES:
+        raise ValueError(f"unknown goal scheme {scheme!r}; choose one of {', '.join(SCHEMES)}")
+    if scheme == "fixed" and horizon < 1:
+        raise ValueError(f"the fixed-horizon scheme needs horizon >= 1, got {horizon}")
+
+
+def boundaries_from_subtask(subtask: np.ndarray) -> np.ndarray:
+    """Ground-truth boundaries [0, b1, ..., T] from per-step sub-task indices."""
+    subtask = np.asarray(subtask)
+    changes = np.flatnonzero(subtask[1:] != subtask[:-1]) + 1
+    return np.concatenate([[0], changes, [len(subtask)]]).astype(np.int64)
+
+
+def goal_indices(scheme: str, length: int, boundaries: np.ndarray | None = None, horizon: int = 10) -> np.ndarray:
+    """Per step, the index of its goal frame (``none``: -1)."""
+    check_scheme(scheme, horizon)
+    t = np.arange(length)
+    if scheme == "none":
+        return np.full(length, -1)
+    if scheme == "final":
+        return np.full(length, length - 1)
+    if scheme == "fixed":
+        return np.minimum(t + horizon, length - 1)
+    if boundaries is None:
+        raise ValueError(f"the {scheme!r} scheme needs sub-task boundaries")
+    boundaries = np.asarray(boundaries)
+    if boundaries[0] != 0 or boundaries[-1] != length:
+        raise ValueError(f"boundaries must run from 0 to the demo length {length}, got {boundaries.tolist()}")
+    segment = np.searchsorted(boundaries, t, side="right") - 1
+    return boundaries[segment + 1] - 1
+
+
+def segment_ends(scheme: str, length: int, boundaries: np.ndarray | None = None, horizon: int = 10) -> np.ndarray:
+    """The distinct goal frames of a demo, in the order a policy meets them."""
+    return np.unique(goal_indices(scheme, length, boundaries, horizon))

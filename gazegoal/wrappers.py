@@ -1,0 +1,206 @@
+"""SubgoalWrapper: a task as a goal-conditioned Gymnasium environment, fed sub-goals by a source.
+
+The wrapper follows the GoalEnv convention (Gymnasium-Robotics, SB3's ``HerReplayBuffer``): the
+observation is a Dict of ``observation`` (the task's low-dimensional observation, flattened),
+``achieved_goal`` (the goal vector of the current observation) and ``desired_goal`` (the current
+sub-goal), and ``compute_reward`` is vectorised. Where sub-goals come from at test time is a
+pluggable goal source:
+
+* :class:`DemoGoals`: reset to a held-out demo's initial state and feed that demo's sub-goal
+  frames in order, advancing when the current one is reached or after its segment length plus a
+  slack (the fixed scheme advances every H steps), as UVD and goal-conditioned BC evaluate;
+* :class:`LearnedGoals`: a ridge-regression sub-goal predictor fitted on training demos (inputs:
+  the achieved goal where a sub-task starts and the sub-task index; output: its sub-goal), with no
+  demo needed at test time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from .goals import GoalSpace, check_scheme, goal_indices, segment_ends
+
+
+@dataclass
+class Episode:
+    """A training or held-out demo as goal sources need it."""
+
+    name: str
+    goals: np.ndarray  # (T, G) goal vector of every frame
+    boundaries: np.ndarray | None  # [0, ..., T] for the segment schemes
+    initial_state: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.goals)
+
+
+class GoalSource:
+    """What the wrapper asks of a source: start an episode, the current goal, advance, due."""
+
+    index: int = 0  # sub-goals passed so far
+    elapsed: int = 0  # steps spent on the current sub-goal
+    count: int = 1  # sub-goals in an episode
+
+    def start(self) -> dict:
+        """Begin an episode; returns options for the task's reset (for example an initial state)."""
+        self.index, self.elapsed = 0, 0
+        return {}
+
+    def goal(self, achieved: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def due(self) -> bool:
+        """Whether the current sub-goal's time is up."""
+        raise NotImplementedError
+
+    def advance(self, achieved: np.ndarray) -> np.ndarray:
+        self.index += 1
+        self.elapsed = 0
+        return self.goal(achieved)
+
+
+class DemoGoals(GoalSource):
+    """Sub-goals of held-out demos, one demo per episode in turn."""
+
+    def __init__(self, episodes: list[Episode], scheme: str, horizon: int = 10, slack: int = 10):
+        check_scheme(scheme, horizon)
+        if not episodes:
+            raise ValueError("DemoGoals needs at least one demo")
+        self.episodes, self.scheme, self.horizon, self.slack = episodes, scheme, horizon, slack
+        self._next = 0
+
+    def start(self) -> dict:
+        super().start()
+        episode = self.episodes[self._next % len(self.episodes)]
+        self._next += 1
+        ends = segment_ends(self.scheme, len(episode), episode.boundaries, self.horizon)
+        self.targets = episode.goals[ends]
+        starts = np.concatenate([[0], ends[:-1] + 1])
+        self.budgets = (ends - starts + 1) + self.slack
+        self.count = len(self.targets)
+        return {"state": episode.initial_state} if episode.initial_state is not None else {}
+
+    def goal(self, achieved: np.ndarray) -> np.ndarray:
+        return self.targets[min(self.index, len(self.targets) - 1)]
+
+    def due(self) -> bool:
+        if self.scheme == "fixed":
+            return self.elapsed >= self.horizon
+        return self.elapsed >= self.budgets[min(self.index, len(self.budgets) - 1)]
+
+
+class LearnedGoals(GoalSource):
+    """Predicts each sub-goal from the achieved goal where its sub-task starts (ridge regression)."""
+
+    def __init__(self, episodes: list[Episode], scheme: str, horizon: int = 10, slack: int = 10, ridge: float = 1e-3):
+        check_scheme(scheme, horizon)
+        if not episodes:
+            raise ValueError("LearnedGoals needs at least one training demo")
+        self.scheme, self.horizon, self.slack, self.ridge = scheme, horizon, slack, ridge
+        inputs: dict[int, list] = {}
+        outputs: dict[int, list] = {}
+        lengths: dict[int, list] = {}
+        for episode in episodes:
+            index = goal_indices(scheme, len(episode), episode.boundaries, horizon)
+            starts = np.flatnonzero(np.r_[True, index[1:] != index[:-1]])
+            for k, start in enumerate(starts):
+                key = 0 if scheme == "fixed" else k  # fixed: one model applied every H steps
+                inputs.setdefault(key, []).append(episode.goals[start])
+                outputs.setdefault(key, []).append(episode.goals[index[start]])
+                lengths.setdefault(key, []).append(index[start] - start + 1)
+        self.models = {k: self._fit(np.array(inputs[k]), np.array(outputs[k])) for k in inputs}
+        self.budgets = {k: int(np.mean(v)) + slack for k, v in lengths.items()}
+        self.count = max(len(set(goal_indices(scheme, len(e), e.boundaries, horizon))) for e in episodes)
+
+    def _fit(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        x1 = np.hstack([x, np.ones((len(x), 1))])
+        reg = self.ridge * np.eye(x1.shape[1])
+        reg[-1, -1] = 0.0
+        return np.linalg.solve(x1.T @ x1 + reg, x1.T @ y)
+
+    def _key(self) -> int:
+        return 0 if self.scheme == "fixed" else min(self.index, max(self.models))
+
+    def goal(self, achieved: np.ndarray) -> np.ndarray:
+        return (np.append(achieved, 1.0) @ self.models[self._key()]).astype(np.float32)
+
+    def due(self) -> bool:
+        if self.scheme == "fixed":
+            return self.elapsed >= self.horizon
+        return self.elapsed >= self.budgets[self._key()]
+
+
+class SubgoalWrapper(gym.Wrapper):
+    """Expose the current sub-goal of a task whose observations are Dicts of low-dim arrays.
+
+    Example::
+
+        >>> base = gym.make("GazeGoal-OpenCap").unwrapped.env       # or any Dict-observation env
+        >>> env = SubgoalWrapper(base, GoalSpace.from_spec(spec), DemoGoals(held_out, "gaze"))
+        >>> obs, info = env.reset(seed=0)
+        >>> obs["desired_goal"], info["subtask"]
+
+    Without a source, ``desired_goal`` is zeros and the reward is the task's own. With one, the
+    reward is 0 when every goal dimension is within its tolerance and -1 otherwise;
+    ``info["subtask"]`` counts the sub-goals reached or passed, ``info["subgoals_reached"]`` those
+    reached.
+    """
+
+    def __init__(self, env: gym.Env, space: GoalSpace, source: GoalSource | None = None):
+        super().__init__(env)
+        self.space, self.source = space, source
+        inner = env.observation_space
+        probe = {k: np.zeros(s.shape, dtype=np.float32) for k, s in inner.spaces.items()}
+        self._sizes = space.sizes(probe)
+        self._tolerance = space.tolerance_vector(self._sizes)
+        goal = gym.spaces.Box(-np.inf, np.inf, (int(sum(self._sizes)),), np.float32)
+        flat = gym.spaces.flatten_space(inner)
+        self.observation_space = gym.spaces.Dict(
+            {
+                "observation": gym.spaces.Box(-np.inf, np.inf, flat.shape, np.float32),
+                "achieved_goal": goal,
+                "desired_goal": goal,
+            }
+        )
+        self._desired = np.zeros(goal.shape, dtype=np.float32)
+
+    def _wrap(self, obs: dict) -> dict:
+        return {
+            "observation": gym.spaces.flatten(self.env.observation_space, obs).astype(np.float32),
+            "achieved_goal": self.space.vector(obs),
+            "desired_goal": self._desired.copy(),
+        }
+
+    def compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray:
+        """0 where every dimension is within tolerance, -1 elsewhere (vectorised over a batch)."""
+        reached = np.all(np.abs(np.asarray(achieved_goal) - np.asarray(desired_goal)) <= self._tolerance, axis=-1)
+        return reached.astype(np.float32) - 1.0
+
+    def reset(self, *, seed=None, options=None):
+        options = dict(options or {})
+        if self.source is not None:
+            options.update(self.source.start())
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._reached = 0
+        achieved = self.space.vector(obs)
+        self._desired = self.source.goal(achieved) if self.source else np.zeros_like(self._desired)
+        info.update(subtask=0, subgoals_reached=0)
+        return self._wrap(obs), info
+
+    def step(self, action):
+        obs, task_reward, terminated, truncated, info = self.env.step(action)
+        achieved = self.space.vector(obs)
+        if self.source is None:
+            reward = float(task_reward)
+        else:
+            reward = float(self.compute_reward(achieved, self._desired, info))
+            self.source.elapsed += 1
+            reached = reward == 0.0
+            if (reached or self.source.due()) and self.source.index < self.source.count:
+                self._reached += int(reached)
+                self._desired = self.source.advance(achieved)
+        info.update(subtask=self.source.index if self.source else 0, subgoals_reached=self._reached)
+        return self._wrap(obs), reward, terminated, truncated, info
