@@ -44,7 +44,7 @@ class GoalSource:
     elapsed: int = 0  # steps spent on the current sub-goal
     count: int = 1  # sub-goals in an episode
 
-    def start(self) -> dict:
+    def start(self, seed: int | None = None) -> dict:
         """Begin an episode; returns options for the task's reset (for example an initial state)."""
         self.index, self.elapsed = 0, 0
         return {}
@@ -72,8 +72,11 @@ class DemoGoals(GoalSource):
         self.episodes, self.scheme, self.horizon, self.slack = episodes, scheme, horizon, slack
         self._next = 0
 
-    def start(self) -> dict:
+    def start(self, seed: int | None = None) -> dict:
+        """The demo ``seed % len(episodes)`` when seeded (reproducible resets), else the next one."""
         super().start()
+        if seed is not None:
+            self._next = seed
         episode = self.episodes[self._next % len(self.episodes)]
         self._next += 1
         ends = segment_ends(self.scheme, len(episode), episode.boundaries, self.horizon)
@@ -138,14 +141,18 @@ class SubgoalWrapper(gym.Wrapper):
 
     Example::
 
-        >>> base = gym.make("GazeGoal-OpenCap").unwrapped.env       # or any Dict-observation env
-        >>> env = SubgoalWrapper(base, GoalSpace.from_spec(spec), DemoGoals(held_out, "gaze"))
-        >>> obs, info = env.reset(seed=0)
+        >>> from gazegoal.dataset import load_episodes
+        >>> from gazegoal.envs.gym_env import TaskEnv      # or any env with Dict observations
+        >>> base = TaskEnv("OpenCap")
+        >>> space = GoalSpace.from_spec(base.goal_spec)
+        >>> held_out, _ = load_episodes("opencap.hdf5", space, "gaze")
+        >>> env = SubgoalWrapper(base, space, DemoGoals(held_out, "gaze"))
+        >>> obs, info = env.reset(seed=0)               # demo seed % len(held_out)
         >>> obs["desired_goal"], info["subtask"]
 
     Without a source, ``desired_goal`` is zeros and the reward is the task's own. With one, the
-    reward is 0 when every goal dimension is within its tolerance and -1 otherwise;
-    ``info["subtask"]`` counts the sub-goals reached or passed, ``info["subgoals_reached"]`` those
+    reward is 0 when every goal dimension is within its tolerance and -1 otherwise (the last
+    sub-goal also counts as reached when the task reports success); ``info["subtask"]`` counts the sub-goals reached or passed, ``info["subgoals_reached"]`` those
     reached.
     """
 
@@ -182,7 +189,7 @@ class SubgoalWrapper(gym.Wrapper):
     def reset(self, *, seed=None, options=None):
         options = dict(options or {})
         if self.source is not None:
-            options.update(self.source.start())
+            options.update(self.source.start(seed))
         obs, info = self.env.reset(seed=seed, options=options)
         self._reached = 0
         achieved = self.space.vector(obs)
@@ -198,7 +205,9 @@ class SubgoalWrapper(gym.Wrapper):
         else:
             reward = float(self.compute_reward(achieved, self._desired, info))
             self.source.elapsed += 1
-            reached = reward == 0.0
+            # the last sub-goal is the end of the task: the task's own success reaches it
+            last = self.source.index == self.source.count - 1
+            reached = reward == 0.0 or (last and bool(info.get("success")))
             if (reached or self.source.due()) and self.source.index < self.source.count:
                 self._reached += int(reached)
                 self._desired = self.source.advance(achieved)

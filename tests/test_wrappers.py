@@ -1,0 +1,138 @@
+"""Sub-goal frames, the SubgoalWrapper and the registered gymnasium ids."""
+
+import subprocess
+import sys
+
+import gymnasium as gym
+import h5py
+import numpy as np
+import pytest
+
+import gazegoal  # noqa: F401  (registers the ids)
+from gazegoal.dataset import DatasetError, load_episodes
+from gazegoal.goals import GoalSpace, boundaries_from_subtask, goal_indices
+from gazegoal.envs.opencap import OpenCap
+
+SPACE = GoalSpace.from_spec(OpenCap.goal_spec)
+
+
+def test_goal_indices_per_scheme():
+    b = np.array([0, 4, 10])
+    np.testing.assert_array_equal(goal_indices("gaze", 10, b), [3, 3, 3, 3, 9, 9, 9, 9, 9, 9])
+    np.testing.assert_array_equal(goal_indices("fixed", 6, horizon=2), [2, 3, 4, 5, 5, 5])
+    np.testing.assert_array_equal(goal_indices("final", 3), [2, 2, 2])
+    np.testing.assert_array_equal(goal_indices("none", 2), [-1, -1])
+    np.testing.assert_array_equal(boundaries_from_subtask([0, 0, 1, 1, 1]), [0, 2, 5])
+
+
+@pytest.mark.parametrize("scheme, horizon, message", [("nope", 10, "unknown goal scheme"), ("fixed", 0, "horizon >= 1")])
+def test_bad_scheme(scheme, horizon, message):
+    with pytest.raises(ValueError, match=message):
+        goal_indices(scheme, 10, horizon=horizon)
+
+
+@pytest.fixture(scope="module")
+def segmented(dataset, tmp_path_factory):
+    from gazegoal.cli import main
+
+    path, _ = dataset
+    copy = tmp_path_factory.mktemp("wrap") / "segmented.hdf5"
+    copy.write_bytes(path.read_bytes())
+    assert main(["segment", str(copy), "--no-feat"]) == 0
+    return copy
+
+
+def test_goals_match_boundaries_and_achieved_goal(segmented):
+    episodes, skipped = load_episodes(segmented, SPACE, "gaze", task="OpenCap")
+    assert skipped == 0
+    with h5py.File(segmented) as f:
+        for episode in episodes:
+            group = f["data"][episode.name]
+            bounds = np.asarray(group["subtask_boundaries"])
+            np.testing.assert_array_equal(episode.boundaries, bounds)
+            index = goal_indices("gaze", len(episode), bounds)
+            for k in range(len(bounds) - 1):
+                segment = slice(bounds[k], bounds[k + 1])
+                assert np.all(index[segment] == bounds[k + 1] - 1)
+            obs = {k: np.asarray(group[f"obs/{k}"][bounds[1] - 1]) for k in SPACE.keys}
+            np.testing.assert_array_equal(SPACE.vector(obs), episode.goals[index[0]])
+
+
+def test_replaying_a_demo_reaches_every_subgoal(segmented):
+    env = gym.make("GazeGoal-OpenCap", goals="oracle", goal_source="demo", dataset=str(segmented),
+                   demos=["demo_0"])
+    obs, info = env.reset(seed=0)
+    with h5py.File(segmented) as f:
+        actions = np.asarray(f["data/demo_0/actions"])
+        first = np.asarray(f["data/demo_0/obs/robot0_eef_pos"][0])
+    np.testing.assert_allclose(obs["achieved_goal"][:3], first, atol=1e-3)
+    success = False
+    for action in actions:
+        obs, reward, terminated, truncated, info = env.step(action)
+        success |= info["success"]
+        if terminated:
+            break
+    assert success
+    assert info["subgoals_reached"] == info["subtask"] == 2
+
+
+@pytest.mark.parametrize("goals, source", [("none", "demo"), ("gaze", "demo"), ("fixed", "learned")])
+def test_env_checkers(segmented, goals, source):
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    from gazegoal.envs.registration import make_env
+
+    env = make_env("OpenCap", goals=goals, goal_source=source, dataset=str(segmented))
+    check_env(env, skip_render_check=True)
+    sb3_check_env(env)
+    obs, _ = env.reset(seed=1)
+    assert obs["observation"].dtype == np.float32
+    batch = env.compute_reward(np.stack([obs["achieved_goal"]] * 3), np.stack([obs["desired_goal"]] * 3), {})
+    assert batch.shape == (3,)
+    assert env.compute_reward(obs["achieved_goal"], obs["achieved_goal"], {}) == 0.0
+
+
+def test_learned_goals_run_without_demos(segmented):
+    env = gym.make("GazeGoal-OpenCap", goals="gaze", goal_source="learned", dataset=str(segmented))
+    obs, info = env.reset(seed=5)
+    assert np.all(np.isfinite(obs["desired_goal"])) and info["subtask"] == 0
+    for _ in range(3):
+        obs, *_ = env.step(env.action_space.sample())
+
+
+def test_bad_wrapper_input(dataset, segmented, tmp_path):
+    path, _ = dataset
+    with pytest.raises(DatasetError, match="run `gazegoal segment"):
+        gym.make("GazeGoal-OpenCap", goals="gaze", dataset=str(path))
+    with pytest.raises(ValueError, match="unknown goal scheme"):
+        gym.make("GazeGoal-OpenCap", goals="subgoals")
+    with pytest.raises(ValueError, match="needs a dataset"):
+        gym.make("GazeGoal-OpenCap", goals="gaze")
+    with pytest.raises(ValueError, match="unknown goal source"):
+        gym.make("GazeGoal-OpenCap", goals="gaze", goal_source="oracle", dataset=str(segmented))
+    with pytest.raises(DatasetError, match="holds OpenCap demos, not MoveFlask"):
+        load_episodes(segmented, SPACE, "gaze", task="MoveFlask")
+    broken = tmp_path / "invalid.hdf5"
+    broken.write_bytes(segmented.read_bytes())
+    with h5py.File(broken, "a") as f:
+        f["data/demo_0/subtask_boundaries"].attrs["status"] = "invalid"
+    episodes, skipped = load_episodes(broken, SPACE, "gaze")
+    assert skipped == 1 and [e.name for e in episodes] == ["demo_1"]
+
+
+def test_registration_from_plain_gymnasium():
+    code = (
+        "import sys, gymnasium as gym\n"
+        "env = gym.make('gazegoal:GazeGoal-OpenCap')\n"
+        "obs, info = env.reset(seed=0)\n"
+        "print(sorted(obs))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert "achieved_goal" in out and "desired_goal" in out
+
+
+def test_import_does_not_load_robosuite():
+    code = "import sys, gazegoal, gymnasium as gym; gym.spec('GazeGoal-OpenCap'); print('robosuite' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
