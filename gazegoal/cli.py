@@ -1,4 +1,4 @@
-"""The ``gazegoal`` command: collect, render and segment demonstrations."""
+"""The ``gazegoal`` command: collect, render, segment, ablate, sweep and plot demonstrations."""
 
 from __future__ import annotations
 
@@ -41,22 +41,107 @@ def _render(args) -> int:
 def _segment(args) -> int:
     from .pipeline import segment_dataset
 
-    config = SegmenterConfig(
-        window=args.window,
-        theta_pos=args.theta_pos,
-        theta_feat=args.theta_feat,
-        crop=args.crop,
-        min_seg=args.min_seg,
-        use_pos=not args.no_pos,
-        use_feat=not args.no_feat,
-        refine=not args.no_refine,
-    )
-    report = segment_dataset(args.dataset, config, clip_pretrained=args.clip_pretrained, write=True)
+    report = segment_dataset(args.dataset, _config(args), clip_pretrained=args.clip_pretrained, write=True)
     print(report.summary())
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(report.to_json(), fh, indent=2)
     return 0
+
+
+def _config(args) -> SegmenterConfig:
+    return SegmenterConfig(
+        window=args.window,
+        theta_pos=args.theta_pos,
+        theta_feat=args.theta_feat,
+        crop=args.crop,
+        min_seg=args.min_seg,
+        use_pos=not getattr(args, "no_pos", False),
+        use_feat=not getattr(args, "no_feat", False),
+        refine=not getattr(args, "no_refine", False),
+    )
+
+
+def _ablate(args) -> int:
+    from pathlib import Path
+
+    from .experiments import ablate, format_table, write_rows
+
+    rows = ablate(args.datasets, _config(args), clip_pretrained=args.clip_pretrained, peers=not args.no_peers)
+    print(format_table(rows))
+    if args.csv:
+        write_rows(rows, Path(args.csv))
+    return 0
+
+
+def _sweep(args) -> int:
+    import csv
+    from pathlib import Path
+
+    from .dataset import load_demos
+    from .experiments import SWEEP_THETA_POS, SWEEP_WINDOWS, sweep
+    from .plots import heatmaps
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for path in args.datasets:
+        name = Path(path).stem
+        grids = sweep(path, _config(args))
+        n = len(load_demos(path))
+        heatmaps(grids, SWEEP_WINDOWS, SWEEP_THETA_POS, n, name, out / f"sweep_{name}.png")
+        with open(out / f"sweep_{name}.csv", "w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(["setting", "window", "theta_pos", "correct", "demos"])
+            for setting, grid in grids.items():
+                for i, w in enumerate(SWEEP_WINDOWS):
+                    for j, theta in enumerate(SWEEP_THETA_POS):
+                        writer.writerow([setting, w, theta, int(grid[i, j]), n])
+        best = {k: int(g.max()) for k, g in grids.items()}
+        print(f"{name}: {n} demos; best correct {best}; wrote {out / f'sweep_{name}.png'} and .csv")
+    return 0
+
+
+def _plot(args) -> int:
+    from pathlib import Path
+
+    from .dataset import load_demos
+    from .experiments import ground_truth
+    from .pipeline import compute_features
+    from .plots import change_scores, segmentation_strip
+    from .segment import GazeSegmenter
+
+    config = _config(args)
+    demos = load_demos(args.dataset, images=config.use_feat or args.strip)
+    if not 0 <= args.demo < len(demos):
+        raise ValueError(f"{args.dataset}: --demo {args.demo} out of range (0..{len(demos) - 1})")
+    features = compute_features(demos, config, args.clip_pretrained) if config.use_feat else None
+    seg = GazeSegmenter(config)
+    scores = seg.scores(demos, features)
+    results = seg.fit(demos, scores=scores).predict(demos, scores=scores)
+    truth = ground_truth(demos)
+    out = Path(args.out)
+    k = args.demo
+    change_scores(scores[k], results[k], config.theta_feat, truth[k] if truth else None,
+                  out / f"scores_{demos[k].name}.png", use_feat=config.use_feat)
+    print(f"wrote {out / f'scores_{demos[k].name}.png'}")
+    if args.strip:
+        segmentation_strip(demos[k].left_images, scores[k].filtered, demos[k].frame, results[k].boundaries,
+                           config.crop, out / f"strip_{demos[k].name}.png")
+        print(f"wrote {out / f'strip_{demos[k].name}.png'}")
+    return 0
+
+
+def _add_method_flags(p, defaults, switches=True):
+    p.add_argument("--window", type=int, default=defaults["window"])
+    p.add_argument("--theta-pos", type=float, default=defaults["theta_pos"])
+    p.add_argument("--theta-feat", type=float, default=defaults["theta_feat"])
+    p.add_argument("--crop", type=int, default=defaults["crop"])
+    p.add_argument("--min-seg", type=int, default=None, help="default round(1.5 * window)")
+    p.add_argument("--clip-pretrained", default="laion2b_s34b_b79k", help="open_clip tag, checkpoint path or 'none'")
+    if switches:
+        p.add_argument("--no-pos", action="store_true")
+        p.add_argument("--no-feat", action="store_true")
+        p.add_argument("--no-refine", action="store_true")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -83,17 +168,30 @@ def build_parser() -> argparse.ArgumentParser:
     defaults = {f.name: f.default for f in fields(SegmenterConfig)}
     p = sub.add_parser("segment", help="segment demos into sub-tasks from gaze")
     p.add_argument("dataset", help="a gazegoal .hdf5 file or a folder of the authors' .h5 demos")
-    p.add_argument("--window", type=int, default=defaults["window"])
-    p.add_argument("--theta-pos", type=float, default=defaults["theta_pos"])
-    p.add_argument("--theta-feat", type=float, default=defaults["theta_feat"])
-    p.add_argument("--crop", type=int, default=defaults["crop"])
-    p.add_argument("--min-seg", type=int, default=None, help="default round(1.5 * window)")
-    p.add_argument("--no-pos", action="store_true")
-    p.add_argument("--no-feat", action="store_true")
-    p.add_argument("--no-refine", action="store_true")
-    p.add_argument("--clip-pretrained", default="laion2b_s34b_b79k", help="open_clip tag, checkpoint path or 'none'")
+    _add_method_flags(p, defaults)
     p.add_argument("--json", help="write per-demo boundaries, thresholds and status here")
     p.set_defaults(func=_segment)
+
+    p = sub.add_parser("ablate", help="Table I (six settings), accuracy and peer segmenters per dataset")
+    p.add_argument("datasets", nargs="+")
+    _add_method_flags(p, defaults, switches=False)
+    p.add_argument("--no-peers", action="store_true", help="skip ruptures / uniform / fixed-horizon peers")
+    p.add_argument("--csv", help="also write the rows here")
+    p.set_defaults(func=_ablate)
+
+    p = sub.add_parser("sweep", help="window x theta_pos heatmaps (position only, with/without refinement)")
+    p.add_argument("datasets", nargs="+")
+    _add_method_flags(p, defaults, switches=False)
+    p.add_argument("--out", default="sweep", help="folder for the PNG heatmaps and CSVs")
+    p.set_defaults(func=_sweep)
+
+    p = sub.add_parser("plot", help="change-score figure (and segmentation strip) of one demo")
+    p.add_argument("dataset")
+    p.add_argument("--demo", type=int, default=0, help="demo index")
+    _add_method_flags(p, defaults)
+    p.add_argument("--strip", action="store_true", help="also the frame strip with gaze crops (needs images)")
+    p.add_argument("--out", default="figures")
+    p.set_defaults(func=_plot)
     return parser
 
 

@@ -268,7 +268,7 @@ class Scores:
     filtered: np.ndarray
     s_pos: np.ndarray
     s_feat: np.ndarray
-    theta_pos: float  # theta_pos for this demo's frame
+    pos_scale: float  # theta_pos multiplier for this demo's frame (width / 1280, or 1)
     clipped: int = 0
 
 
@@ -312,11 +312,15 @@ class GazeSegmenter:
             else:
                 s_feat = np.zeros(len(gaze))
             scale = demo.frame[0] / NOMINAL_WIDTH if config.scale_theta_pos else 1.0
-            out.append(Scores(name, filtered, s_pos, s_feat, config.theta_pos * scale, clipped))
+            out.append(Scores(name, filtered, s_pos, s_feat, scale, clipped))
         return out
 
+    def theta_pos(self, s: Scores) -> float:
+        """The default theta_pos in the pixels of this demo's frame."""
+        return self.config.theta_pos * s.pos_scale
+
     def _detect_default(self, s: Scores) -> np.ndarray:
-        return detect(s.s_pos, s.s_feat, s.theta_pos, self.config.theta_feat, self.config)
+        return detect(s.s_pos, s.s_feat, self.theta_pos(s), self.config.theta_feat, self.config)
 
     def fit(self, demos, features=None, scores: list[Scores] | None = None) -> "GazeSegmenter":
         scores = scores or self.scores(demos, features)
@@ -328,10 +332,10 @@ class GazeSegmenter:
     def predict(self, demos, features=None, scores: list[Scores] | None = None) -> list[Segmentation]:
         scores = scores or self.scores(demos, features)
         if not self.config.refine:
-            return [Segmentation(self._detect_default(s), s.theta_pos, self.config.theta_feat) for s in scores]
+            return [Segmentation(self._detect_default(s), self.theta_pos(s), self.config.theta_feat) for s in scores]
         if self.target_ is None:
             raise RuntimeError("call fit() before predict() when refine=True")
-        return [refine(s.s_pos, s.s_feat, self.target_, self.config, s.theta_pos) for s in scores]
+        return [refine(s.s_pos, s.s_feat, self.target_, self.config, self.theta_pos(s)) for s in scores]
 
     def fit_predict(self, demos, features=None) -> list[Segmentation]:
         scores = self.scores(demos, features)

@@ -179,10 +179,10 @@ def test_unrefined_keeps_default_thresholds():
 def test_theta_scales_with_frame_width():
     gaze = np.zeros((50, 4))
     demo = Demo("d", gaze + 10, frame=(640, 360))
-    (s,) = GazeSegmenter(use_feat=False).scores([demo])
-    assert s.theta_pos == 25
-    (s,) = GazeSegmenter(use_feat=False, scale_theta_pos=False).scores([demo])
-    assert s.theta_pos == 50
+    seg = GazeSegmenter(use_feat=False)
+    assert seg.theta_pos(seg.scores([demo])[0]) == 25
+    released = GazeSegmenter(use_feat=False, scale_theta_pos=False)
+    assert released.theta_pos(released.scores([demo])[0]) == 50
 
 
 @pytest.mark.parametrize(

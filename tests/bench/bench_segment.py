@@ -35,7 +35,7 @@ def main():
     fast = seg.predict(demos, scores=scores)
     t_fast = time.perf_counter() - t0
     t0 = time.perf_counter()
-    slow = [literal_refinement(s.s_pos, s.s_feat, seg.target_, seg.config, s.theta_pos) for s in scores]
+    slow = [literal_refinement(s.s_pos, s.s_feat, seg.target_, seg.config, seg.theta_pos(s)) for s in scores]
     t_slow = time.perf_counter() - t0
     same = all((b is None and not r.ok) or (r.ok and np.array_equal(b, r.boundaries)) for r, b in zip(fast, slow))
     iters = sum(r.iterations for r in fast)

@@ -1,0 +1,167 @@
+"""The paper's experiments on any dataset: the ablation table (Table I), the hyperparameter sweep
+(the heatmaps) and peer segmenters, scored for consistency and, where the data has ground truth,
+for accuracy against the true gaze transitions."""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from .dataset import load_demos
+from .metrics import accuracy, minority, true_transitions
+from .segment import GazeSegmenter, SegmenterConfig
+
+ABLATIONS = {
+    "ours": {},
+    "w/o refine": {"refine": False},
+    "w/o feat": {"use_feat": False},
+    "w/o feat, refine": {"use_feat": False, "refine": False},
+    "w/o pos": {"use_pos": False},
+    "w/o pos, refine": {"use_pos": False, "refine": False},
+}
+SWEEP_WINDOWS = (5, 10, 15, 20, 25, 30)
+SWEEP_THETA_POS = (25, 50, 75, 100, 125, 150)
+FIXED_HORIZON = 10  # robomimic HBC's sub-goal horizon, as a peer "segmenter"
+
+
+@dataclass
+class Row:
+    dataset: str
+    method: str
+    demos: int
+    minority: int
+    correct: int | None = None  # right count and every boundary within the tolerance
+    f1: float | None = None
+    mae: float | None = None
+
+
+def correct_demos(boundaries, truth, tolerance: int = 2) -> int:
+    """Demos whose boundaries match the true transitions one to one within ``tolerance`` steps."""
+    n = 0
+    for pred, true in zip(boundaries, truth):
+        if pred is not None and len(pred) - 2 == len(true):
+            n += bool(np.all(np.abs(np.asarray(pred[1:-1]) - true) <= tolerance))
+    return n
+
+
+def score(dataset: str, method: str, boundaries, truth) -> Row:
+    row = Row(dataset, method, len(boundaries), sum(minority(boundaries)))
+    if truth is not None:
+        acc = accuracy(boundaries, truth)
+        row.correct, row.f1, row.mae = correct_demos(boundaries, truth), acc.f1, acc.mean_abs_error
+    return row
+
+
+def run_segmenter(demos, config: SegmenterConfig, features=None):
+    results = GazeSegmenter(config).fit_predict(demos, features if config.use_feat else None)
+    return [r.boundaries if r.ok else None for r in results]
+
+
+def peer_boundaries(demos, config: SegmenterConfig, n_boundaries: int) -> dict[str, list]:
+    """Generic change-point detection and fixed splits on the same filtered gaze."""
+    import ruptures
+
+    seg = GazeSegmenter(config, use_feat=False)
+    scores = seg.scores(demos)
+    out: dict[str, list] = {"KernelCPD": [], "Binseg": [], "uniform": [], f"fixed H={FIXED_HORIZON}": []}
+    for s in scores:
+        n = len(s.filtered)
+        signal = s.filtered
+        for name, algo in (("KernelCPD", ruptures.KernelCPD(kernel="linear", min_size=2)),
+                           ("Binseg", ruptures.Binseg(model="l2", min_size=2))):
+            bkps = algo.fit(signal).predict(n_bkps=n_boundaries) if n_boundaries else [n]
+            out[name].append(np.array([0, *bkps], dtype=np.int64))
+        out["uniform"].append(np.linspace(0, n, n_boundaries + 2).round().astype(np.int64))
+        out[f"fixed H={FIXED_HORIZON}"].append(np.unique(np.r_[np.arange(0, n, FIXED_HORIZON), n]))
+    return out
+
+
+def ground_truth(demos):
+    if all(d.gaze_phase is not None for d in demos):
+        return [true_transitions(d.gaze_phase) for d in demos]
+    return None
+
+
+def ablate(paths, config: SegmenterConfig, clip_pretrained=None, peers: bool = True) -> list[Row]:
+    """Table I for each dataset (+ totals), with peers on the same data."""
+    from .pipeline import compute_features
+
+    rows: list[Row] = []
+    for path in paths:
+        name = Path(path).stem
+        demos = load_demos(path, images=True)
+        features = compute_features(demos, config, clip_pretrained, cache_dir=Path(path).parent / ".gazegoal_cache")
+        truth = ground_truth(demos)
+        for method, overrides in ABLATIONS.items():
+            rows.append(score(name, method, run_segmenter(demos, replace(config, **overrides), features), truth))
+        if peers:
+            k = int(np.median([len(t) for t in truth])) if truth is not None else None
+            if k is None:
+                k = GazeSegmenter(config, use_feat=False).fit(demos).target_ - 1
+            for method, bounds in peer_boundaries(demos, config, k).items():
+                rows.append(score(name, method, bounds, truth))
+    totals = []
+    for method in dict.fromkeys(r.method for r in rows):
+        group = [r for r in rows if r.method == method]
+        total = Row("total", method, sum(r.demos for r in group), sum(r.minority for r in group))
+        if all(r.correct is not None for r in group):
+            total.correct = sum(r.correct for r in group)
+        totals.append(total)
+    return rows + totals
+
+
+def format_table(rows: list[Row]) -> str:
+    datasets = list(dict.fromkeys(r.dataset for r in rows))
+    methods = list(dict.fromkeys(r.method for r in rows))
+    cell = {(r.dataset, r.method): r for r in rows}
+    lines = ["minority demos (count or timing differs from the majority) / demos; [correct vs ground truth]",
+             "| method | " + " | ".join(datasets) + " |", "|---" * (len(datasets) + 1) + "|"]
+    for m in methods:
+        cells = []
+        for d in datasets:
+            r = cell.get((d, m))
+            if r is None:
+                cells.append("")
+                continue
+            text = f"{r.minority} / {r.demos}"
+            if r.correct is not None:
+                text += f" [{r.correct}]"
+            cells.append(text)
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write_rows(rows: list[Row], path: Path) -> None:
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(Row.__dataclass_fields__))
+        writer.writeheader()
+        for r in rows:
+            writer.writerow(r.__dict__)
+
+
+def sweep(path, config: SegmenterConfig, windows=SWEEP_WINDOWS, thetas=SWEEP_THETA_POS) -> dict[str, np.ndarray]:
+    """Correctly segmented demos over window x theta_pos, position only, with and without refinement.
+
+    "Correct" is measured against the oracle's transitions where the dataset has them, otherwise
+    it means "in the majority" (the paper's measure).
+    """
+    demos = load_demos(path)
+    truth = ground_truth(demos)
+    grids = {"refine": np.zeros((len(windows), len(thetas)), int), "no refine": np.zeros((len(windows), len(thetas)), int)}
+    for i, w in enumerate(windows):
+        base = replace(config, window=w, use_feat=False, use_pos=True)
+        seg = GazeSegmenter(base)
+        scores = seg.scores(demos)  # filtering depends on the window only
+        for j, theta in enumerate(thetas):
+            for key, refine in (("refine", True), ("no refine", False)):
+                s = GazeSegmenter(replace(base, theta_pos=float(theta), refine=refine))
+                results = s.fit(demos, scores=scores).predict(demos, scores=scores)
+                bounds = [r.boundaries if r.ok else None for r in results]
+                if truth is not None:
+                    grids[key][i, j] = correct_demos(bounds, truth)
+                else:
+                    grids[key][i, j] = len(bounds) - sum(minority(bounds))
+    return grids

@@ -1,0 +1,81 @@
+"""Figures: change scores (the paper's Fig. 3), a segmentation strip (Fig. 4), sweep heatmaps."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+FEATURE_SCALE = 1000  # as in the paper's figure, so both scores share an axis
+
+
+def change_scores(scores, result, theta_feat: float, truth=None, path=None, use_feat: bool = True):
+    """s_pos and 1000 x s_feat over time, thresholds, detected boundaries (and true transitions)."""
+    fig, ax = plt.subplots(figsize=(9, 3.2))
+    t = np.arange(len(scores.s_pos))
+    ax.plot(t, scores.s_pos, color="tab:red", lw=1.2, label="$s_{pos}$")
+    ax.axhline(result.theta_pos, color="tab:red", ls="--", lw=0.8, label=rf"$\theta_{{pos}}$={result.theta_pos:.1f}")
+    if use_feat:
+        ax.plot(t, scores.s_feat * FEATURE_SCALE, color="tab:blue", lw=1.2, label=r"$s_{feat} \times 1000$")
+        ax.axhline(result.theta_feat * FEATURE_SCALE, color="tab:blue", ls="--", lw=0.8,
+                   label=rf"$\theta_{{feat}}$={result.theta_feat:.3f}")
+    for b in result.boundaries[1:-1]:
+        ax.axvline(b, color="k", lw=1.5)
+    for b in truth if truth is not None else []:
+        ax.axvline(b, color="tab:green", lw=3, alpha=0.4)
+    ax.set_xlabel("step (10 Hz)")
+    ax.set_ylabel("change score")
+    title = f"{scores.name}: boundaries (black)" + (", true transitions (green)" if truth is not None else "")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8, ncol=4, loc="upper right")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def segmentation_strip(images, filtered_gaze, frame, boundaries, crop: int, path=None, per_segment: int = 4):
+    """Frames of each segment with the gaze crop outlined (left eye)."""
+    segments = len(boundaries) - 1
+    fig, axes = plt.subplots(segments, per_segment, figsize=(2.2 * per_segment, 1.4 * segments), squeeze=False)
+    height, width = images.shape[1:3]
+    scale = width / frame[0]
+    size = crop * scale
+    for k in range(segments):
+        steps = np.linspace(boundaries[k], boundaries[k + 1] - 1, per_segment).round().astype(int)
+        for ax, t in zip(axes[k], steps):
+            ax.imshow(images[t])
+            x, y = filtered_gaze[t, 0] * scale, filtered_gaze[t, 1] * scale
+            ax.add_patch(plt.Rectangle((x - size / 2, y - size / 2), size, size, fill=False, ec="yellow", lw=1.2))
+            ax.set_title(f"sub-task {k + 1}, t={t}", fontsize=7)
+            ax.axis("off")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def heatmaps(grids: dict, windows, thetas, n_demos: int, title: str, path=None):
+    fig, axes = plt.subplots(1, len(grids), figsize=(4.2 * len(grids), 3.6), squeeze=False)
+    for ax, (name, grid) in zip(axes[0], grids.items()):
+        im = ax.imshow(grid, vmin=0, vmax=n_demos, cmap="viridis", origin="lower")
+        ax.set_xticks(range(len(thetas)), thetas)
+        ax.set_yticks(range(len(windows)), windows)
+        ax.set_xlabel(r"$\theta_{pos}$ (px)")
+        ax.set_ylabel("window w")
+        ax.set_title(f"{title}: {name}", fontsize=9)
+        for i in range(grid.shape[0]):
+            for j in range(grid.shape[1]):
+                ax.text(j, i, str(grid[i, j]), ha="center", va="center", fontsize=7, color="w")
+        fig.colorbar(im, ax=ax, label=f"correct demos / {n_demos}")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _save(fig, path):
+    if path is not None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+    return fig
