@@ -4,6 +4,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest  # noqa: E402
 
+# Importing open_clip (torchvision -> torch._dynamo -> triton) segfaults once MuJoCo has opened an
+# EGL context in the same process (torch 2.14, Mesa llvmpipe); tests that mix both load it first.
+import open_clip  # noqa: E402, F401
+
 IMAGE_SIZE = (96, 54)
 
 

@@ -267,3 +267,21 @@ def test_segment_with_random_weight_clip_features(dataset, tmp_path):
     with h5py.File(copy) as f:
         for key in demo_keys(f):
             assert "subtask_boundaries" in f["data"][key]
+
+
+def test_ablate_sweep_and_plot_commands(dataset, tmp_path, capsys):
+    from gazegoal.cli import main
+
+    path, _ = dataset
+    assert main(["ablate", str(path), "--clip-pretrained", "none", "--window", "10", "--csv", str(tmp_path / "t.csv")]) == 0
+    table = capsys.readouterr().out
+    for method in ("ours", "w/o refine", "w/o feat", "w/o pos, refine", "KernelCPD", "Binseg", "uniform", "fixed H=10"):
+        assert f"| {method} |" in table
+    assert "| w/o feat | 0 / 2 [2] |" in table  # position-only recovers both oracle transitions
+    assert main(["sweep", str(path), "--out", str(tmp_path / "sweep")]) == 0
+    assert (tmp_path / "sweep" / "sweep_opencap.png").stat().st_size > 0
+    rows = (tmp_path / "sweep" / "sweep_opencap.csv").read_text().splitlines()
+    assert len(rows) == 1 + 2 * 36
+    assert main(["plot", str(path), "--no-feat", "--strip", "--out", str(tmp_path / "fig")]) == 0
+    assert (tmp_path / "fig" / "scores_demo_0.png").exists() and (tmp_path / "fig" / "strip_demo_0.png").exists()
+    assert main(["plot", str(path), "--no-feat", "--demo", "7", "--out", str(tmp_path / "fig")]) == 2
