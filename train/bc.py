@@ -1,0 +1,246 @@
+"""Goal-conditioned behaviour cloning on gaze sub-goals (or fixed-horizon, oracle, final, no goals).
+
+    python train/bc.py --goals gaze                      # the whole job on a fresh checkout
+    python train/bc.py --goals fixed --horizon 10 --seed 1
+
+Stages, each skipped when its output exists and matches its parameters:
+1. collect the task's demos (gazegoal collect, states only);
+2. segment them from gaze (gazegoal segment, position only: CLIP weights need the model hub);
+3. split demos into train/valid (robomimic's ``mask/train`` and ``mask/valid``) and relabel every
+   step with its goal under the chosen scheme;
+4. train an SB3 ``MultiInputPolicy`` over the wrapper's Dict observation by maximum likelihood of
+   the demo actions (the policy can be fine-tuned with PPO/SAC, or SAC + HER on the wrapper's
+   ``compute_reward``);
+5. evaluate by rollouts through ``gym.make("GazeGoal-<Task>")`` on initial states the policy never
+   saw (held-out demos for ``--goal-source demo``, fresh seeds for ``learned``), in a vector env.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import h5py
+import numpy as np
+import torch
+from tqdm import tqdm
+
+
+@dataclass
+class Args:
+    goals: str = "gaze"  # gaze | oracle | fixed | final | none
+    horizon: int = 10  # sub-goal horizon of the fixed scheme
+    task: str = "OpenCap"
+    dataset: str = "data/opencap.hdf5"
+    demos: int = 20  # demos to collect when the dataset does not exist
+    goal_source: str = "learned"  # demo | learned (where sub-goals come from at test time)
+    seed: int = 0
+    epochs: int = 30
+    batch_size: int = 256
+    lr: float = 1e-3
+    valid_fraction: float = 0.2
+    eval_episodes: int = 50
+    max_steps: int = 400
+    workers: int = 2
+    out: str = "runs"
+
+
+def parse_args() -> Args:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    for name, default in asdict(Args()).items():
+        parser.add_argument(f"--{name.replace('_', '-')}", type=type(default), default=default)
+    args = Args(**vars(parser.parse_args()))
+    from gazegoal.goals import check_scheme
+
+    check_scheme(args.goals, args.horizon)
+    if args.goal_source not in ("demo", "learned"):
+        parser.error(f"--goal-source must be demo or learned, got {args.goal_source!r}")
+    if args.epochs < 1 or args.eval_episodes < 0 or args.workers < 1:
+        parser.error("--epochs and --workers must be >= 1, --eval-episodes >= 0")
+    return args
+
+
+def digest(params: dict) -> str:
+    return hashlib.sha1(json.dumps(params, sort_keys=True).encode()).hexdigest()[:10]
+
+
+def ensure_dataset(args: Args) -> Path:
+    from gazegoal.envs.recorder import collect
+
+    path = Path(args.dataset)
+    if path.exists():
+        with h5py.File(path, "r") as f:
+            task = str(f["data"].attrs.get("task", ""))
+        if task != args.task:
+            raise SystemExit(f"bc.py: {path} holds {task or 'unknown'} demos, not --task {args.task}")
+        return path
+    path.parent.mkdir(parents=True, exist_ok=True)
+    collect(args.task, demos=args.demos, seed=args.seed, out=path, workers=args.workers)
+    return path
+
+
+def ensure_segmentation(path: Path) -> None:
+    from gazegoal.pipeline import segment_dataset
+    from gazegoal.segment import SegmenterConfig
+
+    config = SegmenterConfig(use_feat=False)
+    with h5py.File(path, "r") as f:
+        stored = [f["data"][k]["subtask_boundaries"].attrs.get("params") for k in f["data"] if k.startswith("demo_")
+                  and "subtask_boundaries" in f["data"][k]]
+    if stored and all(json.loads(s) == config.to_dict() for s in stored):
+        return
+    print(segment_dataset(path, config, write=True).summary())
+
+
+def ensure_split(path: Path, fraction: float, seed: int) -> tuple[list[str], list[str]]:
+    """robomimic's mask/train and mask/valid, made once per dataset by demo."""
+    from gazegoal.dataset import demo_keys
+
+    with h5py.File(path, "a") as f:
+        if "mask/train" not in f:
+            keys = demo_keys(f)
+            order = np.random.default_rng(seed).permutation(len(keys))
+            n_valid = max(1, int(round(fraction * len(keys))))
+            valid = sorted((keys[i] for i in order[:n_valid]), key=lambda k: int(k.split("_")[1]))
+            train = [k for k in keys if k not in valid]
+            f.create_dataset("mask/train", data=np.array(train, dtype="S"))
+            f.create_dataset("mask/valid", data=np.array(valid, dtype="S"))
+        return [k.decode() for k in f["mask/train"]], [k.decode() for k in f["mask/valid"]]
+
+
+def relabel(path: Path, names: list[str], scheme: str, horizon: int, obs_space: gym.spaces.Dict, space):
+    """Dict observations (observation, achieved_goal, desired_goal) and actions of every step."""
+    from gazegoal.dataset import load_episodes
+    from gazegoal.goals import goal_indices
+
+    episodes, skipped = load_episodes(path, space, scheme if scheme != "none" else "final", names=names)
+    if skipped:
+        print(f"skipped {skipped} demos with an invalid segmentation")
+    obs, achieved, desired, actions = [], [], [], []
+    with h5py.File(path, "r") as f:
+        for episode in episodes:
+            group = f["data"][episode.name]
+            raw = {k: np.asarray(group[f"obs/{k}"], dtype=np.float32) for k in obs_space.spaces}
+            flat = np.stack([gym.spaces.flatten(obs_space, {k: v[t] for k, v in raw.items()}) for t in range(len(episode))])
+            obs.append(flat)
+            achieved.append(episode.goals)
+            if scheme == "none":
+                desired.append(np.zeros_like(episode.goals))
+            else:
+                desired.append(episode.goals[goal_indices(scheme, len(episode), episode.boundaries, horizon)])
+            actions.append(np.asarray(group["actions"], dtype=np.float32))
+    cat = lambda xs: torch.as_tensor(np.concatenate(xs))  # noqa: E731
+    return {"observation": cat(obs), "achieved_goal": cat(achieved), "desired_goal": cat(desired)}, cat(actions)
+
+
+def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return float(centre - half), float(centre + half)
+
+
+def main():
+    args = parse_args()
+    torch.manual_seed(args.seed)
+    np.random.seed(args.seed)
+    import gazegoal  # noqa: F401  (registers GazeGoal-<Task>)
+    from stable_baselines3.common.policies import MultiInputActorCriticPolicy
+
+    path = ensure_dataset(args)
+    ensure_segmentation(path)
+    train, valid = ensure_split(path, args.valid_fraction, args.seed)
+    run = Path(args.out) / f"{args.task}-{args.goals}-{args.goal_source}-s{args.seed}-{digest(asdict(args))}"
+    run.mkdir(parents=True, exist_ok=True)
+
+    env_kwargs = dict(goals=args.goals, goal_source=args.goal_source, dataset=str(path), horizon=args.horizon,
+                      demos=valid if args.goal_source == "demo" else train, max_episode_steps=args.max_steps)
+    probe = gym.make(f"gazegoal:GazeGoal-{args.task}", **env_kwargs)
+    inner_space = probe.unwrapped.observation_space
+    goal_space = probe.get_wrapper_attr("space")
+    policy = MultiInputActorCriticPolicy(probe.observation_space, probe.action_space, lambda _: args.lr,
+                                         net_arch=[256, 256])
+    probe.close()
+
+    # ---- training: maximum likelihood of the demonstrated actions
+    policy_file = run / "policy.zip"
+    if policy_file.exists():
+        policy = MultiInputActorCriticPolicy.load(policy_file)
+    else:
+        x_train, y_train = relabel(path, train, args.goals, args.horizon, inner_space, goal_space)
+        x_valid, y_valid = relabel(path, valid, args.goals, args.horizon, inner_space, goal_space)
+        optimizer = torch.optim.Adam(policy.parameters(), lr=args.lr)
+        generator = torch.Generator().manual_seed(args.seed)
+        log = []
+        for epoch in tqdm(range(args.epochs), desc="train", unit="epoch"):
+            policy.train()
+            order = torch.randperm(len(y_train), generator=generator)
+            losses = []
+            for start in range(0, len(order), args.batch_size):
+                idx = order[start : start + args.batch_size]
+                _, log_prob, _ = policy.evaluate_actions({k: v[idx] for k, v in x_train.items()}, y_train[idx])
+                loss = -log_prob.mean()
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+                losses.append(loss.item())
+            policy.eval()
+            with torch.no_grad():
+                _, log_prob, _ = policy.evaluate_actions(x_valid, y_valid)
+            log.append({"epoch": epoch, "train_nll": float(np.mean(losses)), "valid_nll": float(-log_prob.mean())})
+        policy.save(policy_file)
+        (run / "train_log.json").write_text(json.dumps(log, indent=1))
+        print(f"train NLL {log[0]['train_nll']:.3f} -> {log[-1]['train_nll']:.3f}, valid NLL {log[-1]['valid_nll']:.3f}")
+
+    # ---- evaluation: rollouts in simulation on unseen initial states
+    metrics_file = run / "metrics.json"
+    if args.eval_episodes == 0 or metrics_file.exists():
+        return
+    n_envs = min(args.workers, args.eval_episodes)
+    make = lambda: gym.make(f"gazegoal:GazeGoal-{args.task}", **env_kwargs)  # noqa: E731
+    vec = (gym.vector.AsyncVectorEnv([make] * n_envs, context="forkserver") if n_envs > 1
+           else gym.vector.SyncVectorEnv([make]))
+    seeds = [10_000 + args.seed * 1000 + i for i in range(n_envs)]
+    obs, _ = vec.reset(seed=seeds)
+    results, started, lengths = [], time.time(), np.zeros(n_envs, dtype=int)
+    bar = tqdm(total=args.eval_episodes, desc="evaluate", unit="episode")
+    while len(results) < args.eval_episodes:
+        with torch.no_grad():
+            action, _ = policy.predict(obs, deterministic=True)
+        obs, _, terminated, truncated, info = vec.step(action)
+        lengths += 1
+        for i in np.flatnonzero(terminated | truncated):
+            if len(results) < args.eval_episodes:
+                results.append({"success": bool(info["success"][i]), "subgoals": int(info["subgoals_reached"][i]),
+                                "length": int(lengths[i])})
+                bar.update(1)
+            lengths[i] = 0
+    bar.close()
+    vec.close()
+    successes = sum(r["success"] for r in results)
+    low, high = wilson(successes, len(results))
+    metrics = {
+        "args": asdict(args),
+        "episodes": len(results),
+        "success_rate": successes / len(results),
+        "success_ci95": [low, high],
+        "mean_subgoals_reached": float(np.mean([r["subgoals"] for r in results])),
+        "mean_length": float(np.mean([r["length"] for r in results])),
+        "episodes_per_min": len(results) / (time.time() - started) * 60,
+    }
+    metrics_file.write_text(json.dumps(metrics, indent=1))
+    print(f"{args.goals}: success {successes}/{len(results)} ({metrics['success_rate']:.0%}, "
+          f"95% CI {low:.2f}-{high:.2f}), sub-goals reached {metrics['mean_subgoals_reached']:.2f}; {run}")
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    main()
