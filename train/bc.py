@@ -58,7 +58,10 @@ def parse_args() -> Args:
     args = Args(**vars(parser.parse_args()))
     from gazegoal.goals import check_scheme
 
-    check_scheme(args.goals, args.horizon)
+    try:
+        check_scheme(args.goals, args.horizon)
+    except ValueError as exc:
+        parser.error(str(exc))
     if args.goal_source not in ("demo", "learned"):
         parser.error(f"--goal-source must be demo or learned, got {args.goal_source!r}")
     if args.epochs < 1 or args.eval_episodes < 0 or args.workers < 1:

@@ -1,0 +1,67 @@
+"""train/bc.py end to end on a tiny configuration, its stage skipping and its bad flags."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def bc(*flags):
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    return subprocess.run([sys.executable, str(ROOT / "train" / "bc.py"), *flags], capture_output=True, text=True,
+                          env=env, check=False)
+
+
+@pytest.fixture(scope="module")
+def data(dataset, tmp_path_factory):
+    path, _ = dataset
+    copy = tmp_path_factory.mktemp("bc") / "opencap.hdf5"
+    copy.write_bytes(path.read_bytes())
+    return copy
+
+
+@pytest.mark.parametrize("goals", ["gaze", "oracle", "fixed", "final", "none"])
+def test_bc_runs_end_to_end_for_every_scheme(data, tmp_path, goals):
+    out = tmp_path / "runs"
+    flags = ["--goals", goals, "--dataset", str(data), "--epochs", "2", "--eval-episodes", "2", "--max-steps", "15",
+             "--workers", "1", "--out", str(out), "--goal-source", "demo" if goals == "gaze" else "learned"]
+    result = bc(*flags)
+    assert result.returncode == 0, result.stderr[-2000:]
+    (run,) = out.iterdir()
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["episodes"] == 2 and 0 <= metrics["success_ci95"][0] <= metrics["success_ci95"][1] <= 1
+    log = json.loads((run / "train_log.json").read_text())
+    assert log[-1]["train_nll"] < log[0]["train_nll"], "training reduces the BC loss"
+    with h5py.File(data) as f:
+        assert len(f["mask/train"]) + len(f["mask/valid"]) == 2
+    if goals == "gaze":
+        again = bc(*flags)  # every stage is done: nothing is retrained or re-evaluated
+        assert again.returncode == 0 and "train NLL" not in again.stdout and "success" not in again.stdout
+
+
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--goals", "subgoal"], "unknown goal scheme"),
+        (["--goals", "fixed", "--horizon", "0"], "horizon >= 1"),
+        (["--goal-source", "oracle"], "--goal-source must be demo or learned"),
+    ],
+)
+def test_bc_bad_flags(flags, message):
+    result = bc(*flags)
+    assert result.returncode != 0 and message in result.stderr
+
+
+def test_bc_refuses_a_dataset_of_another_task(data, tmp_path):
+    other = tmp_path / "other.hdf5"
+    other.write_bytes(data.read_bytes())
+    with h5py.File(other, "a") as f:
+        f["data"].attrs["task"] = "MoveFlask"
+    result = bc("--dataset", str(other), "--epochs", "1", "--eval-episodes", "0")
+    assert result.returncode != 0 and "holds MoveFlask demos, not --task OpenCap" in result.stderr
