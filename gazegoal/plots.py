@@ -72,6 +72,19 @@ def heatmaps(grids: dict, windows, thetas, n_demos: int, title: str, path=None):
     return _save(fig, path)
 
 
+def result_bars(summary: list[dict], path=None):
+    """Success rate per setting with its 95 % interval."""
+    fig, ax = plt.subplots(figsize=(1.1 * len(summary) + 2, 3.2))
+    rates = [s["success"] / max(s["episodes"], 1) for s in summary]
+    err = [[r - s["low"] for r, s in zip(rates, summary)], [s["high"] - r for r, s in zip(rates, summary)]]
+    ax.bar(range(len(summary)), rates, yerr=err, capsize=4, color="tab:blue")
+    ax.set_xticks(range(len(summary)), [s["setting"] for s in summary], rotation=30, ha="right", fontsize=8)
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("success rate")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def _save(fig, path):
     if path is not None:
         path = Path(path)

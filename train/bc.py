@@ -142,20 +142,12 @@ def relabel(path: Path, names: list[str], scheme: str, horizon: int, obs_space: 
     return {"observation": cat(obs), "achieved_goal": cat(achieved), "desired_goal": cat(desired)}, cat(actions)
 
 
-def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    if n == 0:
-        return 0.0, 1.0
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return float(centre - half), float(centre + half)
-
-
 def main():
     args = parse_args()
     torch.manual_seed(args.seed)
     np.random.seed(args.seed)
     import gazegoal  # noqa: F401  (registers GazeGoal-<Task>)
+    from gazegoal.metrics import wilson
     from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 
     path = ensure_dataset(args)
