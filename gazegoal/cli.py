@@ -105,7 +105,7 @@ def _plot(args) -> int:
     from pathlib import Path
 
     from .dataset import load_demos
-    from .experiments import ground_truth
+    from .metrics import ground_truth
     from .pipeline import compute_features
     from .plots import change_scores, segmentation_strip
     from .segment import GazeSegmenter

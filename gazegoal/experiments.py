@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from .dataset import load_demos
-from .metrics import accuracy, minority, true_transitions
+from .metrics import accuracy, ground_truth, minority
 from .segment import GazeSegmenter, SegmenterConfig
 
 ABLATIONS = {
@@ -77,12 +77,6 @@ def peer_boundaries(demos, config: SegmenterConfig, n_boundaries: int) -> dict[s
         out["uniform"].append(np.linspace(0, n, n_boundaries + 2).round().astype(np.int64))
         out[f"fixed H={FIXED_HORIZON}"].append(np.unique(np.r_[np.arange(0, n, FIXED_HORIZON), n]))
     return out
-
-
-def ground_truth(demos):
-    if all(d.gaze_phase is not None for d in demos):
-        return [true_transitions(d.gaze_phase) for d in demos]
-    return None
 
 
 def ablate(paths, config: SegmenterConfig, clip_pretrained=None, peers: bool = True) -> list[Row]:

@@ -16,6 +16,13 @@ def true_transitions(gaze_phase: np.ndarray) -> np.ndarray:
     return np.flatnonzero(gaze_phase[1:] != gaze_phase[:-1]) + 1
 
 
+def ground_truth(demos) -> list[np.ndarray] | None:
+    """True transitions of every demo, or None when some demo has no recorded gaze phase."""
+    if all(d.gaze_phase is not None for d in demos):
+        return [true_transitions(d.gaze_phase) for d in demos]
+    return None
+
+
 def minority(boundaries: list[np.ndarray | None]) -> list[bool]:
     """Demos whose decomposition differs from the majority, in count or in timing.
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .dataset import load_demos, write_boundaries
-from .metrics import accuracy, minority, true_transitions
+from .metrics import accuracy, ground_truth, minority
 from .segment import GazeSegmenter, SegmenterConfig, median_filter, prepare_gaze
 
 
@@ -86,8 +86,5 @@ def segment_dataset(path, config: SegmenterConfig, clip_pretrained="laion2b_s34b
     names = [d.name for d in demos]
     if write:
         write_boundaries(path, dict(zip(names, results)), config.to_dict())
-    truth = None
-    if all(d.gaze_phase is not None for d in demos):
-        truth = [true_transitions(d.gaze_phase) for d in demos]
     return Report(str(path), config, segmenter.target_, names, results,
-                  {s.name: s.clipped for s in scores}, truth)
+                  {s.name: s.clipped for s in scores}, ground_truth(demos))

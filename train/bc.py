@@ -41,7 +41,7 @@ class Args:
     demos: int = 20  # demos to collect when the dataset does not exist
     goal_source: str = "learned"  # demo | learned (where sub-goals come from at test time)
     seed: int = 0
-    epochs: int = 30
+    epochs: int = 200
     batch_size: int = 256
     lr: float = 1e-3
     valid_fraction: float = 0.2

@@ -33,7 +33,7 @@ class Args:
     dataset: str = "data/opencap.hdf5"
     demos: int = 20
     seeds: int = 3
-    epochs: int = 30
+    epochs: int = 200
     eval_episodes: int = 50
     goal_source: str = "learned"
     workers: int = 2
