@@ -96,17 +96,14 @@ class DualArmTask(TwoArmEnv):
         kwargs.setdefault("gripper_types", GRIPPER)
         # robosuite draws joint noise from an unseeded generator; variation comes from the expert
         kwargs.setdefault("initialization_noise", None)
-        super().__init__(
-            has_renderer=False,
-            has_offscreen_renderer=render_images,
-            use_camera_obs=False,
-            control_freq=CONTROL_FREQ,
-            horizon=horizon,
-            ignore_done=True,
-            hard_reset=False,
-            seed=seed,
-            **kwargs,
-        )
+        # robosuite.make("OpenCap", ...) passes robosuite's usual keywords: they override these
+        kwargs.setdefault("has_renderer", False)
+        kwargs.setdefault("has_offscreen_renderer", render_images)
+        kwargs.setdefault("use_camera_obs", False)
+        kwargs.setdefault("control_freq", CONTROL_FREQ)
+        kwargs.setdefault("ignore_done", True)
+        kwargs.setdefault("hard_reset", False)
+        super().__init__(horizon=horizon, seed=seed, **kwargs)
 
     # ---------------------------------------------------------------- what a task provides
     def _object_xml(self) -> dict[str, list[str]]:

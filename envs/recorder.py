@@ -173,6 +173,7 @@ def collect(
         next_seed = max((int(f["data"][k].attrs["seed"]) for k in done), default=seed - 1) + 1
         attempts = int(f["data"].attrs.get("attempts", 0))
         bar = tqdm(total=demos, initial=len(done), desc=f"collect {task}", unit="demo")
+        start = len(done)
         # forkserver: workers must not inherit the open (and locked) HDF5 file
         context = multiprocessing.get_context("forkserver")
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=context) if workers > 1 else None
@@ -194,7 +195,9 @@ def collect(
                         log.info("seed %d discarded: %s", attempt.seed, attempt.reason)
                     f["data"].attrs["attempts"] = attempts
                     f["data"].attrs["failures"] = attempts - len(done)
-                    bar.set_postfix(success=f"{len(done) / max(attempts, 1):.0%}")
+                    minutes = bar.format_dict["elapsed"] / 60
+                    bar.set_postfix(success=f"{len(done) / max(attempts, 1):.0%}",
+                                    per_min=f"{(len(done) - start) / max(minutes, 1e-9):.1f}")
                     if len(done) >= demos:
                         break
         finally:

@@ -285,3 +285,12 @@ def test_ablate_sweep_and_plot_commands(dataset, tmp_path, capsys):
     assert main(["plot", str(path), "--no-feat", "--strip", "--out", str(tmp_path / "fig")]) == 0
     assert (tmp_path / "fig" / "scores_demo_0.png").exists() and (tmp_path / "fig" / "strip_demo_0.png").exists()
     assert main(["plot", str(path), "--no-feat", "--demo", "7", "--out", str(tmp_path / "fig")]) == 2
+
+
+def test_registered_with_robosuite():
+    import robosuite
+
+    env = robosuite.make("OpenCap", has_renderer=False, has_offscreen_renderer=False)
+    obs = env.reset()
+    assert env.action_dim == 14 and env.control_freq == 10
+    assert {"bottle_pos", "cap_pos", "cap_turn", "robot0_eef_pos", "robot1_eef_pos"} <= set(obs)
