@@ -82,5 +82,12 @@ def goal_indices(scheme: str, length: int, boundaries: np.ndarray | None = None,
 
 
 def segment_ends(scheme: str, length: int, boundaries: np.ndarray | None = None, horizon: int = 10) -> np.ndarray:
-    """The distinct goal frames of a demo, in the order a policy meets them."""
+    """The goal frames a policy is given in turn at test time.
+
+    For the segment schemes, the last frame of each sub-task. For ``fixed``, robomimic HBC's
+    re-planning: every H steps the frame H steps ahead, i.e. frames H, 2H, ... (and the last).
+    """
+    if scheme == "fixed":
+        check_scheme(scheme, horizon)
+        return np.unique(np.minimum(np.arange(1, -(-length // horizon) + 1) * horizon, length - 1))
     return np.unique(goal_indices(scheme, length, boundaries, horizon))

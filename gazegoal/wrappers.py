@@ -116,7 +116,7 @@ class LearnedGoals(GoalSource):
                 lengths.setdefault(key, []).append(index[start] - start + 1)
         self.models = {k: self._fit(np.array(inputs[k]), np.array(outputs[k])) for k in inputs}
         self.budgets = {k: int(np.mean(v)) + slack for k, v in lengths.items()}
-        self.count = max(len(set(goal_indices(scheme, len(e), e.boundaries, horizon))) for e in episodes)
+        self.count = max(len(segment_ends(scheme, len(e), e.boundaries, horizon)) for e in episodes)
 
     def _fit(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         x1 = np.hstack([x, np.ones((len(x), 1))])

@@ -10,7 +10,7 @@ import pytest
 
 import gazegoal  # noqa: F401  (registers the ids)
 from gazegoal.dataset import DatasetError, load_episodes
-from gazegoal.goals import GoalSpace, boundaries_from_subtask, goal_indices
+from gazegoal.goals import GoalSpace, boundaries_from_subtask, goal_indices, segment_ends
 from gazegoal.envs.opencap import OpenCap
 
 SPACE = GoalSpace.from_spec(OpenCap.goal_spec)
@@ -23,6 +23,8 @@ def test_goal_indices_per_scheme():
     np.testing.assert_array_equal(goal_indices("final", 3), [2, 2, 2])
     np.testing.assert_array_equal(goal_indices("none", 2), [-1, -1])
     np.testing.assert_array_equal(boundaries_from_subtask([0, 0, 1, 1, 1]), [0, 2, 5])
+    np.testing.assert_array_equal(segment_ends("gaze", 10, b), [3, 9])
+    np.testing.assert_array_equal(segment_ends("fixed", 25, horizon=10), [10, 20, 24])
 
 
 @pytest.mark.parametrize("scheme, horizon, message", [("nope", 10, "unknown goal scheme"), ("fixed", 0, "horizon >= 1")])

@@ -8,8 +8,8 @@ Stages, each skipped when its output exists and matches its parameters:
 2. segment them from gaze (gazegoal segment, position only: CLIP weights need the model hub);
 3. split demos into train/valid (robomimic's ``mask/train`` and ``mask/valid``) and relabel every
    step with its goal under the chosen scheme;
-4. train an SB3 ``MultiInputPolicy`` over the wrapper's Dict observation by maximum likelihood of
-   the demo actions (the policy can be fine-tuned with PPO/SAC, or SAC + HER on the wrapper's
+4. train an SB3 ``MultiInputPolicy`` over the wrapper's Dict observation (inputs standardised
+   with the training demos' statistics) by maximum likelihood of the demo actions (the policy can be fine-tuned with PPO/SAC, or SAC + HER on the wrapper's
    ``compute_reward``);
 5. evaluate by rollouts through ``gym.make("GazeGoal-<Task>")`` on initial states the policy never
    saw (held-out demos for ``--goal-source demo``, fresh seeds for ``learned``), in a vector env.
@@ -150,6 +150,8 @@ def main():
     from gazegoal.metrics import wilson
     from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 
+    from gazegoal.policies import NormalizedExtractor, observation_stats
+
     path = ensure_dataset(args)
     ensure_segmentation(path)
     train, valid = ensure_split(path, args.valid_fraction, args.seed)
@@ -161,9 +163,6 @@ def main():
     probe = gym.make(f"gazegoal:GazeGoal-{args.task}", **env_kwargs)
     inner_space = probe.unwrapped.observation_space
     goal_space = probe.get_wrapper_attr("space")
-    policy = MultiInputActorCriticPolicy(probe.observation_space, probe.action_space, lambda _: args.lr,
-                                         net_arch=[256, 256])
-    probe.close()
 
     # ---- training: maximum likelihood of the demonstrated actions
     policy_file = run / "policy.zip"
@@ -172,6 +171,11 @@ def main():
     else:
         x_train, y_train = relabel(path, train, args.goals, args.horizon, inner_space, goal_space)
         x_valid, y_valid = relabel(path, valid, args.goals, args.horizon, inner_space, goal_space)
+        policy = MultiInputActorCriticPolicy(
+            probe.observation_space, probe.action_space, lambda _: args.lr, net_arch=[256, 256],
+            features_extractor_class=NormalizedExtractor,
+            features_extractor_kwargs={"stats": observation_stats(x_train)},
+        )
         optimizer = torch.optim.Adam(policy.parameters(), lr=args.lr)
         generator = torch.Generator().manual_seed(args.seed)
         log = []
@@ -194,6 +198,8 @@ def main():
         policy.save(policy_file)
         (run / "train_log.json").write_text(json.dumps(log, indent=1))
         print(f"train NLL {log[0]['train_nll']:.3f} -> {log[-1]['train_nll']:.3f}, valid NLL {log[-1]['valid_nll']:.3f}")
+
+    probe.close()
 
     # ---- evaluation: rollouts in simulation on unseen initial states
     metrics_file = run / "metrics.json"
