@@ -29,14 +29,15 @@ def crop_centres(filtered_gaze: np.ndarray, frame: tuple[int, int], image_shape:
 def crop_images(images: np.ndarray, centres: np.ndarray, size: int) -> np.ndarray:
     """(T, H, W, 3) images, (T, 2) centres [x, y] -> (T, size, size, 3) zero-padded crops."""
     t, height, width, _ = images.shape
-    pad = size
-    padded = np.zeros((t, height + 2 * pad, width + 2 * pad, 3), dtype=images.dtype)
-    padded[:, pad : pad + height, pad : pad + width] = images
-    x0 = np.clip(centres[:, 0] - size // 2 + pad, 0, width + pad)
-    y0 = np.clip(centres[:, 1] - size // 2 + pad, 0, height + pad)
-    rows = y0[:, None] + np.arange(size)[None, :]
-    cols = x0[:, None] + np.arange(size)[None, :]
-    return padded[np.arange(t)[:, None, None], rows[:, :, None], cols[:, None, :]]
+    crops = np.zeros((t, size, size, 3), dtype=images.dtype)
+    x0 = centres[:, 0] - size // 2
+    y0 = centres[:, 1] - size // 2
+    for i in range(t):  # copy only the part of each crop that lies inside its image
+        xa, ya = max(0, x0[i]), max(0, y0[i])
+        xb, yb = min(width, x0[i] + size), min(height, y0[i] + size)
+        if xa < xb and ya < yb:
+            crops[i, ya - y0[i] : yb - y0[i], xa - x0[i] : xb - x0[i]] = images[i, ya:yb, xa:xb]
+    return crops
 
 
 class ClipFeatures:
