@@ -204,6 +204,11 @@ class _Counter:
         last[-1] = -bound - 1  # the last step is never a boundary
         self._sorted_last = np.sort(last)
         self._by_key: dict[tuple, np.ndarray] = {}
+        # the key can only change between offsets l and l + 1 (a step stops passing) or where the
+        # thresholds change sign
+        zero = int(np.floor(-1.0 / config.step))
+        points = np.concatenate([last, last + 1, [zero - 1, zero, zero + 1, zero + 2]])
+        self._points = np.unique(points)
 
     def _last_offsets(self, scores: np.ndarray, default: float, bound: int) -> np.ndarray:
         """Per step, the largest j in [-bound, bound] with score > threshold_at(default, j), else -bound-1.
@@ -226,10 +231,23 @@ class _Counter:
     def thresholds(self, j: int) -> tuple[float, float]:
         return (threshold_at(self.theta[0], j, self.config.step), threshold_at(self.theta[1], j, self.config.step))
 
-    def boundaries(self, j: int) -> np.ndarray:
+    def key(self, j: int) -> tuple:
         passing = len(self._sorted_last) - int(np.searchsorted(self._sorted_last, j, side="left"))
         # below -100 % the thresholds turn negative and the thinning's ranking flips with them
-        key = (passing, float(np.sign(threshold_at(1.0, j, self.config.step))))
+        return passing, float(np.sign(threshold_at(1.0, j, self.config.step)))
+
+    def next_change(self, j: int, direction: int) -> int | None:
+        """The nearest offset beyond ``j`` in ``direction`` whose candidate set differs, if any."""
+        here = self.key(j)
+        i = int(np.searchsorted(self._points, j, side="right" if direction > 0 else "left"))
+        candidates = self._points[i:] if direction > 0 else self._points[:i][::-1]
+        for c in candidates:
+            if self.key(int(c)) != here:
+                return int(c)
+        return None
+
+    def boundaries(self, j: int) -> np.ndarray:
+        key = self.key(j)
         if key not in self._by_key:
             tp, tf = self.thresholds(j)
             self._by_key[key] = detect(self.s_pos, self.s_feat, tp, tf, self.config)
@@ -239,19 +257,31 @@ class _Counter:
 def refine(
     s_pos: np.ndarray, s_feat: np.ndarray, target: int, config: SegmenterConfig, theta_pos: float
 ) -> Segmentation:
-    """Algorithm 1 for one demo: walk both thresholds until the demo has ``target`` segments."""
+    """Algorithm 1 for one demo: walk both thresholds until the demo has ``target`` segments.
+
+    The walk moves one offset per iteration, but between two offsets where the candidate set
+    changes the count cannot change, so it jumps from change to change and counts the offsets it
+    skipped. If the next set sends it straight back, the literal walk would oscillate until it
+    runs out of iterations: the demo is invalid at once.
+    """
     counter = _Counter(s_pos, s_feat, theta_pos, config.theta_feat, config)
-    j, seen = 0, set()
-    for iteration in range(config.max_iter + 1):
-        bounds = counter.boundaries(j)
+    j, moves = 0, 0
+    bounds = counter.boundaries(j)
+    while True:
         count = len(bounds) - 1
         if count == target:
             tp, tf = counter.thresholds(j)
-            return Segmentation(bounds, tp, tf, iterations=iteration)
-        if j in seen:  # the walk is deterministic: a revisited offset means it oscillates forever
+            return Segmentation(bounds, tp, tf, iterations=moves)
+        direction = -1 if count < target else 1
+        nxt = counter.next_change(j, direction)
+        if nxt is None or moves + abs(nxt - j) > config.max_iter:
             break
-        seen.add(j)
-        j += -1 if count < target else 1
+        moves += abs(nxt - j)
+        j = nxt
+        bounds = counter.boundaries(j)
+        after = len(bounds) - 1
+        if after != target and (-1 if after < target else 1) != direction:
+            break
     tp, tf = counter.thresholds(0)
     return Segmentation(
         counter.boundaries(0), tp, tf, ok=False,

@@ -37,6 +37,9 @@ def main():
             clip.model.encode_image(x)
         bare = (args.crops // args.batch) * args.batch / (time.perf_counter() - t0)
 
+    warm = Demo("warm", gaze[: args.batch], (1280, 720), left_images=images[: args.batch],
+                right_images=images[: args.batch])
+    clip.demo_features(warm, gaze[: args.batch], crop=256, window=20)  # warm-up, like the bare model's
     t0 = time.perf_counter()
     clip.demo_features(demo, gaze, crop=256, window=20)
     ours = 2 * n / (time.perf_counter() - t0)
