@@ -122,6 +122,9 @@ class DualArmTask(TwoArmEnv):
         """Other scene points an operator may glance at."""
         return {}
 
+    def start_episode(self) -> None:
+        """Called after every reset (or restored initial state): record what success compares to."""
+
     # ---------------------------------------------------------------- scene
     def _load_model(self):
         super()._load_model()
