@@ -152,8 +152,8 @@ class SubgoalWrapper(gym.Wrapper):
 
     Without a source, ``desired_goal`` is zeros and the reward is the task's own. With one, the
     reward is 0 when every goal dimension is within its tolerance and -1 otherwise (the last
-    sub-goal also counts as reached when the task reports success); ``info["subtask"]`` counts the sub-goals reached or passed, ``info["subgoals_reached"]`` those
-    reached.
+    sub-goal also counts as reached when the task reports success); ``info["subtask"]`` counts
+    the sub-goals reached or passed, ``info["subgoals_reached"]`` those reached.
     """
 
     def __init__(self, env: gym.Env, space: GoalSpace, source: GoalSource | None = None):
@@ -174,10 +174,10 @@ class SubgoalWrapper(gym.Wrapper):
         )
         self._desired = np.zeros(goal.shape, dtype=np.float32)
 
-    def _wrap(self, obs: dict) -> dict:
+    def _wrap(self, obs: dict, achieved: np.ndarray) -> dict:
         return {
             "observation": gym.spaces.flatten(self.env.observation_space, obs).astype(np.float32),
-            "achieved_goal": self.space.vector(obs),
+            "achieved_goal": achieved,
             "desired_goal": self._desired.copy(),
         }
 
@@ -195,7 +195,7 @@ class SubgoalWrapper(gym.Wrapper):
         achieved = self.space.vector(obs)
         self._desired = self.source.goal(achieved) if self.source else np.zeros_like(self._desired)
         info.update(subtask=0, subgoals_reached=0)
-        return self._wrap(obs), info
+        return self._wrap(obs, achieved), info
 
     def step(self, action):
         obs, task_reward, terminated, truncated, info = self.env.step(action)
@@ -212,4 +212,4 @@ class SubgoalWrapper(gym.Wrapper):
                 self._reached += int(reached)
                 self._desired = self.source.advance(achieved)
         info.update(subtask=self.source.index if self.source else 0, subgoals_reached=self._reached)
-        return self._wrap(obs), reward, terminated, truncated, info
+        return self._wrap(obs, achieved), reward, terminated, truncated, info
