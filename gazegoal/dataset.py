@@ -177,8 +177,7 @@ def load_episodes(path, space, scheme: str, task: str | None = None, names: list
     ``scheme`` decides the boundaries: ``gaze`` reads ``subtask_boundaries`` (demos whose
     segmentation is invalid are skipped and counted), ``oracle`` derives them from ``subtask``.
     """
-    from .goals import boundaries_from_subtask, check_scheme
-    from .wrappers import Episode
+    from .goals import Episode, boundaries_from_subtask, check_scheme
 
     check_scheme(scheme)
     path = Path(path)

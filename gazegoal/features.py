@@ -60,8 +60,8 @@ class ClipFeatures:
         normalize = [t for t in preprocess.transforms if t.__class__.__name__ == "Normalize"][0]
         self.mean = torch.tensor(normalize.mean).view(1, 3, 1, 1).to(self.device)
         self.std = torch.tensor(normalize.std).view(1, 3, 1, 1).to(self.device)
-        self.resolution = self.model.visual.image_size
-        self.resolution = self.resolution[0] if isinstance(self.resolution, (tuple, list)) else self.resolution
+        size = self.model.visual.image_size
+        self.resolution = size[0] if isinstance(size, (tuple, list)) else size
 
     def _autocast(self):
         if self.device == "cuda":

@@ -48,6 +48,19 @@ class GoalSpace:
         return np.concatenate([np.full(n, tol, dtype=np.float32) for n, tol in zip(sizes, self.tolerances)])
 
 
+@dataclass
+class Episode:
+    """A training or held-out demo as goal sources need it."""
+
+    name: str
+    goals: np.ndarray  # (T, G) goal vector of every frame
+    boundaries: np.ndarray | None  # [0, ..., T] for the segment schemes
+    initial_state: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.goals)
+
+
 def check_scheme(scheme: str, horizon: int = 10) -> None:
     if scheme not in SCHEMES:
         raise ValueError(f"unknown goal scheme {scheme!r}; choose one of {', '.join(SCHEMES)}")

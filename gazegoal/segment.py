@@ -188,8 +188,8 @@ class _Counter:
 
     Both thresholds rise with j, so the candidate set shrinks monotonically: each step has a last
     offset at which it still passes, and the set at offset j is "the steps whose last offset is at
-    least j". A refinement walk therefore needs one sorted array and a binary search per
-    iteration, and a thinning only when the set changes.
+    least j". A refinement walk therefore needs one sorted array, a binary search per candidate
+    set it passes through, and one thinning per set.
     """
 
     def __init__(self, s_pos, s_feat, theta_pos, theta_feat, config):

@@ -16,25 +16,10 @@ pluggable goal source:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import gymnasium as gym
 import numpy as np
 
-from .goals import GoalSpace, check_scheme, goal_indices, segment_ends
-
-
-@dataclass
-class Episode:
-    """A training or held-out demo as goal sources need it."""
-
-    name: str
-    goals: np.ndarray  # (T, G) goal vector of every frame
-    boundaries: np.ndarray | None  # [0, ..., T] for the segment schemes
-    initial_state: np.ndarray | None = None
-
-    def __len__(self) -> int:
-        return len(self.goals)
+from .goals import Episode, GoalSpace, check_scheme, goal_indices, segment_ends
 
 
 class GoalSource:

@@ -90,9 +90,7 @@ def main():
     for name, flags in SETTINGS:
         for seed in range(args.seeds):
             data = dataset
-            if name == "gaze-norefine":
-                if not dataset.exists():  # the first setting collects it
-                    continue
+            if name == "gaze-norefine":  # after "gaze", whose run collected the dataset
                 data = unrefined_copy(dataset, out)
             metrics = bc(args, data, flags, seed, out / name.replace(" ", "").replace("=", ""))
             rows.append({"setting": name, "seed": seed, "episodes": metrics["episodes"],
