@@ -37,6 +37,7 @@ EYE_BASELINE = 0.065
 # finger links stop it at about 6 cm between the pads. The Panda parallel-jaw gripper closes fully
 # and opens to 8 cm, enough for the bottle.
 GRIPPER = "PandaGripper"
+GRIPPER_DIMS = (6, 13)  # per arm the action is 3 position deltas, 3 axis-angle deltas, 1 gripper
 
 
 def look_at_xyaxes(pos: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -111,11 +112,30 @@ class DualArmTask(TwoArmEnv):
         raise NotImplementedError
 
     def _object_sensors(self) -> dict:
-        """Name -> callable returning the task's low-dimensional object state."""
+        """Name -> callable returning the task's low-dimensional object state.
+
+        Include each hand's offset to what it must reach: a cloned policy generalises over
+        object placements far better from relative vectors than from absolute positions alone.
+        """
         return {}
+
+    policy_object_keys: tuple[str, ...] = ()  # the object sensors a policy sees
+    operator = None  # the task's OperatorProfile when its demos came from a different operator
+
+    def policy_keys(self) -> list[str]:
+        """The observation a policy sees, robomimic's low-dim convention: both hands' pose and
+        gripper, and the task's ``policy_object_keys``. Joint velocities and accelerations are left
+        out (noisy: a policy cloned from tens of demos overfits to them), and so are quaternions
+        of symmetric objects, whose sign flips across demos for the same physical pose."""
+        hands = [f"robot{arm}_{key}" for arm in range(2) for key in ("eef_pos", "eef_quat", "gripper_qpos")]
+        return hands + list(self.policy_object_keys)
 
     def landmarks(self) -> dict[str, np.ndarray]:
         """The gaze landmarks' current 3D points, in the task's landmark order."""
+        raise NotImplementedError
+
+    def landmark_bodies(self) -> dict[str, int]:
+        """The body each landmark lies on (what a fixation on it should hit in a render)."""
         raise NotImplementedError
 
     def glance_points(self) -> dict[str, np.ndarray]:

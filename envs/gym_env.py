@@ -11,6 +11,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
+from .base import GRIPPER_DIMS
 from .recorder import make_task
 
 
@@ -31,10 +32,11 @@ class TaskEnv(gym.Env):
         )
         self.action_space = gym.spaces.Box(-1.0, 1.0, (self.task.action_dim,), np.float32)
         self.goal_spec = dict(self.task.goal_spec)
+        self.gripper_dims = GRIPPER_DIMS
 
     def _observe(self) -> dict:
         obs = self.task._get_observations(force_update=True)
-        return {k: np.asarray(v, dtype=np.float32) for k, v in obs.items() if np.ndim(v) == 1}
+        return {k: np.atleast_1d(np.asarray(obs[k], dtype=np.float32)) for k in self.task.policy_keys()}
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)

@@ -52,6 +52,7 @@ class OpenCap(DualArmTask):
 
     subtasks = ("hold_bottle", "remove_cap")
     landmark_names = ("bottle", "cap")
+    policy_object_keys = ("bottle_pos", "bottle_up", "cap_pos", "cap_turn", "robot0_to_hold", "robot1_to_cap")
     # goal space: observation key -> tolerance (max abs difference) for "reached"
     goal_spec = {
         "robot0_eef_pos": 0.03,
@@ -187,6 +188,9 @@ class OpenCap(DualArmTask):
             "cap_pos": lambda: self.cap_pos,
             "cap_quat": lambda: T.convert_quat(self.sim.data.body_xquat[self.cap_id], to="xyzw"),
             "cap_turn": lambda: np.array([self.cap_turn / RELEASE_ANGLE]),
+            "bottle_up": lambda: self.bottle_mat[:, 2],
+            "robot0_to_hold": lambda: self.sim.data.site_xpos[self.hold_site] - self.eef_pos(0),
+            "robot1_to_cap": lambda: self.cap_pos - self.eef_pos(1),
         }
 
     # ---------------------------------------------------------------- task signals
@@ -195,6 +199,9 @@ class OpenCap(DualArmTask):
             "bottle": np.array(self.sim.data.site_xpos[self.hold_site]),
             "cap": self.cap_pos,
         }
+
+    def landmark_bodies(self):
+        return {"bottle": self.bottle_id, "cap": self.cap_id}
 
     def glance_points(self):
         return {

@@ -9,7 +9,9 @@ It fixates the task's landmarks in order, with the timing of human gaze in manip
 * fixations carry a per-demo bias and per-sample jitter of about 0.5-1 deg (HMD eye trackers);
 * blinks are invalid (NaN) samples of 100-400 ms;
 * brief glances (1-3 steps) go to other scene points, and before about 20 % of reaches a
-  look-ahead fixation visits the next landmark early (Mennie, Hayhoe and Sullivan 2007).
+  look-ahead fixation visits the next landmark early (Mennie, Hayhoe and Sullivan 2007);
+* rarely (``early_destination_prob`` per demo, MoveFlask's operator), a long look at the
+  destination before the first grasp: long enough to survive the segmenter's median filter.
 
 Saccades (30-120 ms) are shorter than a 10 Hz step, so a gaze shift is a jump between two steps.
 Gaze is expressed in pixels of a nominal 1280x720 frame whatever the rendered image size.
@@ -39,6 +41,8 @@ class OperatorProfile:
     lookahead_prob: float = 0.2  # per reach
     lookahead_early_s: float = 3.0
     lookahead_steps: tuple[int, int] = (2, 4)
+    early_destination_prob: float = 0.0  # per demo
+    early_destination_steps: tuple[int, int] = (10, 16)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -92,6 +96,9 @@ class GazeOracle:
         p = self.profile
         if self._t == 0:
             self._plan_lookahead()
+            if p.early_destination_prob > 0 and self.rng.random() < p.early_destination_prob:
+                steps = int(self.rng.integers(p.early_destination_steps[0], p.early_destination_steps[1] + 1))
+                self._episode = [(steps, self.names[1])]
         target_phase = min(subtask, len(self.names) - 1)
         if target_phase > self.phase and self._switch_at is None:
             self._switch_at = self._t + p.latency_steps

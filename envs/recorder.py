@@ -25,11 +25,12 @@ from gazegoal.dataset import demo_keys, write_demo
 from .base import CONTROL_FREQ, NOMINAL_FRAME
 from .expert import Expert
 from .oracle import GazeOracle, OperatorProfile
+from .moveflask import MoveFlask
 from .opencap import OpenCap
 
 log = logging.getLogger(__name__)
 
-TASKS = {"OpenCap": OpenCap}
+TASKS = {"OpenCap": OpenCap, "MoveFlask": MoveFlask}
 MAX_STEPS = 600
 
 
@@ -75,13 +76,13 @@ def run_episode(env, seed: int, profile: OperatorProfile, images: bool) -> Attem
         env.sim.forward()  # positions of the state about to be recorded, for eyes and cameras
         rec["states"].append(env.get_state())
         if obs_keys is None:
-            obs_keys = [k for k, v in obs.items() if np.ndim(v) == 1]
+            obs_keys = [k for k, v in obs.items() if np.ndim(v) <= 1]  # robosuite squeezes 1-vectors
             for key in obs_keys:
                 rec[f"obs/{key}"] = []
             if images:
                 rec["obs/stereo_left_image"], rec["obs/stereo_right_image"] = [], []
         for key in obs_keys:
-            rec[f"obs/{key}"].append(np.asarray(obs[key], dtype=np.float32))
+            rec[f"obs/{key}"].append(np.atleast_1d(np.asarray(obs[key], dtype=np.float32)))
         if images:
             left, right = env.render_stereo()
             rec["obs/stereo_left_image"].append(left)
@@ -143,7 +144,7 @@ def collect(
         raise ValueError(f"unknown task {task!r}; known tasks: {', '.join(sorted(TASKS))}")
     if demos < 1:
         raise ValueError(f"--demos must be at least 1, got {demos}")
-    profile = profile or OperatorProfile()
+    profile = profile or TASKS[task].operator or OperatorProfile()
     out = Path(out)
     if out.exists() and not resume:
         raise FileExistsError(f"{out} exists; pass --resume to continue it or choose another path")

@@ -7,7 +7,7 @@ there is no goal source: ``desired_goal`` is zeros and the reward is the task's 
 
 from __future__ import annotations
 
-from gazegoal.dataset import load_episodes
+from gazegoal.dataset import attach_goal_images, load_episodes
 from gazegoal.goals import GoalSpace, check_scheme
 from gazegoal.wrappers import DemoGoals, LearnedGoals, SubgoalWrapper
 
@@ -26,11 +26,24 @@ def make_env(
     image_size=(320, 180),
     render_mode: str | None = None,
     slack: int = 10,
+    goal_images: str | None = None,
+    clip_pretrained: str | None = None,
 ):
-    """A goal-conditioned task; ``demos`` picks the dataset's demos a source uses (default all)."""
+    """A goal-conditioned task; ``demos`` picks the dataset's demos a source uses (default all).
+
+    ``goal_images`` (``stereo`` or ``clip``, with ``clip_pretrained`` an open_clip tag, a
+    checkpoint path or None for random weights) adds the goal frame's image to the observation;
+    only demo goals have frames to show.
+    """
     check_scheme(goals, horizon)
     if goal_source not in SOURCES:
         raise ValueError(f"unknown goal source {goal_source!r}; choose one of {', '.join(SOURCES)}")
+    if goal_images is not None and (goals == "none" or goal_source != "demo"):
+        raise ValueError("image goals need goal_source='demo' and a goal scheme: a learned predictor "
+                         "outputs goal vectors, not frames")
+    if goal_images == "clip":
+        # open_clip must be imported before MuJoCo opens an EGL context (it segfaults after)
+        from gazegoal.features import ClipFeatures
     base = TaskEnv(task, image_size=image_size, render_mode=render_mode)
     space = GoalSpace.from_spec(base.goal_spec)
     source = None
@@ -38,6 +51,11 @@ def make_env(
         if dataset is None:
             raise ValueError(f"goals={goals!r} needs a dataset of {task} demos (dataset=PATH)")
         episodes, _ = load_episodes(dataset, space, goals, task=task, names=demos)
+        if goal_images is not None:
+            embed = None
+            if goal_images == "clip":
+                embed = ClipFeatures(clip_pretrained).embed
+            attach_goal_images(dataset, episodes, goals, goal_images, horizon, embed)
         if goal_source == "demo":
             source = DemoGoals(episodes, goals, horizon, slack)
         else:

@@ -1,6 +1,6 @@
 """gazegoal: gaze-guided task decomposition for goal-conditioned imitation learning.
 
-Importing the package registers the Gymnasium ids ``GazeGoal-OpenCap`` (string entry points, so
+Importing the package registers the Gymnasium ids ``GazeGoal-OpenCap`` and ``GazeGoal-MoveFlask`` (string entry points, so
 robosuite is imported only when an environment is made)::
 
     import gymnasium as gym
@@ -12,13 +12,14 @@ import gymnasium as gym
 
 __version__ = "0.1.0"
 
-TASKS = ("OpenCap",)
+# task -> episode step limit (about 1.5x its longest demo)
+TASKS = {"OpenCap": 400, "MoveFlask": 300}
 
-for _task in TASKS:
+for _task, _steps in TASKS.items():
     if f"GazeGoal-{_task}" not in gym.registry:
         gym.register(
             f"GazeGoal-{_task}",
             entry_point="gazegoal.envs.registration:make_env",
             kwargs={"task": _task},
-            max_episode_steps=400,
+            max_episode_steps=_steps,
         )

@@ -216,3 +216,33 @@ def load_episodes(path, space, scheme: str, task: str | None = None, names: list
     if not episodes:
         raise DatasetError(f"{path}: every demo's segmentation is invalid ({skipped} skipped)")
     return episodes, skipped
+
+
+def attach_goal_images(path, episodes: list, scheme: str, kind: str, horizon: int = 10, embed=None) -> None:
+    """Fill ``episode.images`` with the image goal of every goal frame of ``scheme``.
+
+    ``kind`` is ``stereo`` (the rendered pair, channel-first) or ``clip`` (``embed`` maps
+    (N, H, W, 3) uint8 images to (N, D) features; each eye is embedded and the two concatenated).
+    Only goal frames are read or embedded: they are a few per demo for the segment schemes.
+    """
+    from .goals import GOAL_IMAGES, goal_frames
+
+    if kind not in GOAL_IMAGES:
+        raise ValueError(f"unknown image goal {kind!r}; choose one of {', '.join(GOAL_IMAGES)}")
+    if kind == "clip" and embed is None:
+        raise ValueError("clip image goals need an embed function (gazegoal.features.ClipFeatures.embed)")
+    with h5py.File(path, "r") as f:
+        for episode in episodes:
+            group = f["data"][episode.name]
+            missing = [k for k in ("obs/stereo_left_image", "obs/stereo_right_image") if k not in group]
+            if missing:
+                raise DatasetError(f"{path}: data/{episode.name} has no {missing[0]}; image goals need rendered "
+                                   f"frames: run `gazegoal render {path} --images 96x54` first")
+            frames = goal_frames(scheme, len(episode), episode.boundaries, horizon)
+            left, right = (np.asarray(group[k][frames.tolist()]) for k in ("obs/stereo_left_image",
+                                                                          "obs/stereo_right_image"))
+            if kind == "stereo":
+                images = np.concatenate([left, right], axis=-1).transpose(0, 3, 1, 2)
+            else:
+                images = np.concatenate([embed(left), embed(right)], axis=-1).astype(np.float32)
+            episode.images = dict(zip(frames.tolist(), images))

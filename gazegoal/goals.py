@@ -12,6 +12,10 @@ A frame becomes a goal vector in a :class:`GoalSpace`: by default low-dimensiona
 object-centric (both end-effector positions, both grippers, the task's object positions), computed
 by the same function from any observation, so ``achieved_goal`` and ``desired_goal`` compare like
 with like.
+
+Image goals are an option on top: the goal frame's stereo pair (``stereo``, channel-first uint8
+``(6, H, W)``, left then right) or its CLIP embedding (``clip``, both eyes' 512-d features
+concatenated). Reaching is still judged on the goal vector; the image only conditions the policy.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 SCHEMES = ("gaze", "oracle", "fixed", "final", "none")
+GOAL_IMAGES = ("stereo", "clip")
 
 
 @dataclass(frozen=True)
@@ -56,6 +61,7 @@ class Episode:
     goals: np.ndarray  # (T, G) goal vector of every frame
     boundaries: np.ndarray | None  # [0, ..., T] for the segment schemes
     initial_state: np.ndarray | None = None
+    images: dict[int, np.ndarray] | None = None  # goal frame index -> image goal (see goal_frames)
 
     def __len__(self) -> int:
         return len(self.goals)
@@ -92,6 +98,14 @@ def goal_indices(scheme: str, length: int, boundaries: np.ndarray | None = None,
         raise ValueError(f"boundaries must run from 0 to the demo length {length}, got {boundaries.tolist()}")
     segment = np.searchsorted(boundaries, t, side="right") - 1
     return boundaries[segment + 1] - 1
+
+
+def goal_frames(scheme: str, length: int, boundaries: np.ndarray | None = None, horizon: int = 10) -> np.ndarray:
+    """Every frame that serves as a goal, in training (per-step goals) or at test time."""
+    if scheme == "none":
+        return np.zeros(0, dtype=np.int64)
+    train = goal_indices(scheme, length, boundaries, horizon)
+    return np.union1d(train, segment_ends(scheme, length, boundaries, horizon))
 
 
 def segment_ends(scheme: str, length: int, boundaries: np.ndarray | None = None, horizon: int = 10) -> np.ndarray:

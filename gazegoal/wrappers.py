@@ -9,6 +9,9 @@ pluggable goal source:
 * :class:`DemoGoals`: reset to a held-out demo's initial state and feed that demo's sub-goal
   frames in order, advancing when the current one is reached or after its segment length plus a
   slack (the fixed scheme advances every H steps), as UVD and goal-conditioned BC evaluate;
+  With episodes carrying image goals (:func:`gazegoal.dataset.attach_goal_images`), the
+  observation also holds ``desired_goal_image``, the current goal frame's stereo pair or CLIP
+  embedding;
 * :class:`LearnedGoals`: a ridge-regression sub-goal predictor fitted on training demos (inputs:
   the achieved goal where a sub-task starts and the sub-task index; output: its sub-goal), with no
   demo needed at test time.
@@ -28,6 +31,7 @@ class GoalSource:
     index: int = 0  # sub-goals passed so far
     elapsed: int = 0  # steps spent on the current sub-goal
     count: int = 1  # sub-goals in an episode
+    image_space: gym.spaces.Box | None = None  # set by sources that also give image goals
 
     def start(self, seed: int | None = None) -> dict:
         """Begin an episode; returns options for the task's reset (for example an initial state)."""
@@ -40,6 +44,9 @@ class GoalSource:
     def due(self) -> bool:
         """Whether the current sub-goal's time is up."""
         raise NotImplementedError
+
+    def goal_image(self) -> np.ndarray | None:
+        return None
 
     def advance(self, achieved: np.ndarray) -> np.ndarray:
         self.index += 1
@@ -56,6 +63,13 @@ class DemoGoals(GoalSource):
             raise ValueError("DemoGoals needs at least one demo")
         self.episodes, self.scheme, self.horizon, self.slack = episodes, scheme, horizon, slack
         self._next = 0
+        with_images = [e.images is not None for e in episodes]
+        if any(with_images) and not all(with_images):
+            raise ValueError("DemoGoals: either every episode has image goals or none has")
+        if all(with_images):
+            sample = next(iter(episodes[0].images.values()))
+            low, high = (0, 255) if sample.dtype == np.uint8 else (-np.inf, np.inf)
+            self.image_space = gym.spaces.Box(low, high, sample.shape, sample.dtype)
 
     def start(self, seed: int | None = None) -> dict:
         """The demo ``seed % len(episodes)`` when seeded (reproducible resets), else the next one."""
@@ -69,10 +83,14 @@ class DemoGoals(GoalSource):
         starts = np.concatenate([[0], ends[:-1] + 1])
         self.budgets = (ends - starts + 1) + self.slack
         self.count = len(self.targets)
+        self.images = [episode.images[f] for f in ends.tolist()] if self.image_space is not None else None
         return {"state": episode.initial_state} if episode.initial_state is not None else {}
 
     def goal(self, achieved: np.ndarray) -> np.ndarray:
         return self.targets[min(self.index, len(self.targets) - 1)]
+
+    def goal_image(self) -> np.ndarray | None:
+        return None if self.images is None else self.images[min(self.index, len(self.images) - 1)]
 
     def due(self) -> bool:
         if self.scheme == "fixed":
@@ -150,21 +168,25 @@ class SubgoalWrapper(gym.Wrapper):
         self._tolerance = space.tolerance_vector(self._sizes)
         goal = gym.spaces.Box(-np.inf, np.inf, (int(sum(self._sizes)),), np.float32)
         flat = gym.spaces.flatten_space(inner)
-        self.observation_space = gym.spaces.Dict(
-            {
-                "observation": gym.spaces.Box(-np.inf, np.inf, flat.shape, np.float32),
-                "achieved_goal": goal,
-                "desired_goal": goal,
-            }
-        )
+        spaces = {
+            "observation": gym.spaces.Box(-np.inf, np.inf, flat.shape, np.float32),
+            "achieved_goal": goal,
+            "desired_goal": goal,
+        }
+        if source is not None and source.image_space is not None:
+            spaces["desired_goal_image"] = source.image_space
+        self.observation_space = gym.spaces.Dict(spaces)
         self._desired = np.zeros(goal.shape, dtype=np.float32)
 
     def _wrap(self, obs: dict, achieved: np.ndarray) -> dict:
-        return {
+        wrapped = {
             "observation": gym.spaces.flatten(self.env.observation_space, obs).astype(np.float32),
             "achieved_goal": achieved,
             "desired_goal": self._desired.copy(),
         }
+        if "desired_goal_image" in self.observation_space.spaces:
+            wrapped["desired_goal_image"] = self.source.goal_image().copy()
+        return wrapped
 
     def compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray:
         """0 where every dimension is within tolerance, -1 elsewhere (vectorised over a batch)."""

@@ -45,12 +45,23 @@ def test_bc_runs_end_to_end_for_every_scheme(data, tmp_path, goals):
         assert again.returncode == 0 and "train NLL" not in again.stdout and "success" not in again.stdout
 
 
+def test_bc_with_stereo_image_goals(data, tmp_path):
+    out = tmp_path / "runs"
+    result = bc("--goals", "oracle", "--goal-source", "demo", "--goal-images", "stereo", "--dataset", str(data),
+                "--epochs", "2", "--eval-episodes", "1", "--max-steps", "5", "--workers", "1", "--out", str(out))
+    assert result.returncode == 0, result.stderr[-2000:]
+    (run,) = out.iterdir()
+    log = json.loads((run / "train_log.json").read_text())
+    assert log[-1]["train_nll"] < log[0]["train_nll"]
+
+
 @pytest.mark.parametrize(
     "flags, message",
     [
         (["--goals", "subgoal"], "unknown goal scheme"),
         (["--goals", "fixed", "--horizon", "0"], "horizon >= 1"),
         (["--goal-source", "oracle"], "--goal-source must be demo or learned"),
+        (["--goal-images", "stereo"], "--goal-images needs --goal-source demo"),
     ],
 )
 def test_bc_bad_flags(flags, message):

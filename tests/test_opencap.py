@@ -87,7 +87,7 @@ def test_gaze_lands_on_the_landmark_in_both_eyes(env):
     oracle = GazeOracle(env, quiet, np.random.default_rng(0))
     gaze, landmark, phase = oracle.step(subtask=0)
     assert landmark == phase == 0
-    bodies = {"bottle": env.bottle_id, "cap": env.cap_id}  # the label is a geom of the bottle too
+    bodies = env.landmark_bodies()  # the label is a geom of the bottle too
     width, height = env.image_size
     for name, point in env.landmarks().items():
         pixels = env.project(point, frame=(width, height))

@@ -95,6 +95,55 @@ def test_env_checkers(segmented, goals, source):
     assert env.compute_reward(obs["achieved_goal"], obs["achieved_goal"], {}) == 0.0
 
 
+def _stereo(f, demo, frame):
+    left, right = (np.asarray(f[f"data/{demo}/obs/stereo_{side}_image"][frame]) for side in ("left", "right"))
+    return left, right
+
+
+def test_stereo_image_goals_follow_the_subgoals(segmented):
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    from gazegoal.envs.registration import make_env
+
+    env = make_env("OpenCap", goals="gaze", goal_source="demo", dataset=str(segmented), demos=["demo_0"],
+                   goal_images="stereo")
+    check_env(env, skip_render_check=True)
+    sb3_check_env(env, warn=False)
+    obs, _ = env.reset(seed=0)
+    with h5py.File(segmented) as f:
+        ends = np.asarray(f["data/demo_0/subtask_boundaries"])[1:] - 1
+        actions = np.asarray(f["data/demo_0/actions"])
+        expected = [np.concatenate(_stereo(f, "demo_0", e), axis=-1).transpose(2, 0, 1) for e in ends]
+    assert obs["desired_goal_image"].shape == (6, 54, 96)
+    np.testing.assert_array_equal(obs["desired_goal_image"], expected[0])
+    for action in actions:  # the demo's own actions reach the first sub-goal: the image moves on
+        obs, _, terminated, _, info = env.step(action)
+        if info["subtask"] == 1:
+            break
+    np.testing.assert_array_equal(obs["desired_goal_image"], expected[1])
+
+
+def test_clip_image_goals_embed_the_goal_frame(segmented):
+    import torch
+
+    from gazegoal.envs.registration import make_env
+    from gazegoal.features import ClipFeatures
+
+    torch.manual_seed(0)
+    env = make_env("OpenCap", goals="oracle", goal_source="demo", dataset=str(segmented), demos=["demo_1"],
+                   goal_images="clip", clip_pretrained=None)
+    obs, _ = env.reset(seed=0)
+    torch.manual_seed(0)
+    clip = ClipFeatures(None)  # the same random weights
+    with h5py.File(segmented) as f:
+        end = boundaries_from_subtask(np.asarray(f["data/demo_1/subtask"]))[1] - 1
+        left, right = _stereo(f, "demo_1", end)
+    expected = np.concatenate([clip.embed(left[None]), clip.embed(right[None])], axis=-1)[0]
+    assert obs["desired_goal_image"].shape == (1024,)
+    np.testing.assert_allclose(obs["desired_goal_image"], expected, atol=2e-2)
+
+
 def test_learned_goals_run_without_demos(segmented):
     env = gym.make("GazeGoal-OpenCap", goals="gaze", goal_source="learned", dataset=str(segmented))
     obs, info = env.reset(seed=5)
@@ -113,6 +162,14 @@ def test_bad_wrapper_input(dataset, segmented, tmp_path):
         gym.make("GazeGoal-OpenCap", goals="gaze")
     with pytest.raises(ValueError, match="unknown goal source"):
         gym.make("GazeGoal-OpenCap", goals="gaze", goal_source="oracle", dataset=str(segmented))
+    with pytest.raises(ValueError, match="image goals need goal_source='demo'"):
+        gym.make("GazeGoal-OpenCap", goals="gaze", goal_source="learned", dataset=str(segmented), goal_images="stereo")
+    with pytest.raises(DatasetError, match=r"data/demo_0 has no obs/stereo_left_image.*gazegoal render"):
+        unrendered = tmp_path / "unrendered.hdf5"
+        unrendered.write_bytes(segmented.read_bytes())
+        with h5py.File(unrendered, "a") as f:
+            del f["data/demo_0/obs/stereo_left_image"]
+        gym.make("GazeGoal-OpenCap", goals="gaze", goal_source="demo", dataset=str(unrendered), goal_images="stereo")
     with pytest.raises(DatasetError, match="holds OpenCap demos, not MoveFlask"):
         load_episodes(segmented, SPACE, "gaze", task="MoveFlask")
     broken = tmp_path / "invalid.hdf5"

@@ -48,13 +48,21 @@ class Args:
     eval_episodes: int = 50
     max_steps: int = 400
     workers: int = 2
+    binary_gripper: bool = True  # the demos' gripper commands are +-1: threshold the cloned mean at 0
+    goal_images: str = "none"  # none | stereo | clip (the goal frame's image as an extra input)
+    clip_pretrained: str = "laion2b_s34b_b79k"  # open_clip tag or checkpoint for --goal-images clip
+    image_size: str = "96x54"  # rendered when --goal-images needs frames and the dataset has none
     out: str = "runs"
 
 
 def parse_args() -> Args:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     for name, default in asdict(Args()).items():
-        parser.add_argument(f"--{name.replace('_', '-')}", type=type(default), default=default)
+        flag = f"--{name.replace('_', '-')}"
+        if isinstance(default, bool):
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default)
+        else:
+            parser.add_argument(flag, type=type(default), default=default)
     args = Args(**vars(parser.parse_args()))
     from gazegoal.goals import check_scheme
 
@@ -64,6 +72,11 @@ def parse_args() -> Args:
         parser.error(str(exc))
     if args.goal_source not in ("demo", "learned"):
         parser.error(f"--goal-source must be demo or learned, got {args.goal_source!r}")
+    if args.goal_images not in ("none", "stereo", "clip"):
+        parser.error(f"--goal-images must be none, stereo or clip, got {args.goal_images!r}")
+    if args.goal_images != "none" and (args.goal_source != "demo" or args.goals == "none"):
+        parser.error("--goal-images needs --goal-source demo and a goal scheme (a learned predictor outputs "
+                     "goal vectors, not frames)")
     if args.epochs < 1 or args.eval_episodes < 0 or args.workers < 1:
         parser.error("--epochs and --workers must be >= 1, --eval-episodes >= 0")
     return args
@@ -101,6 +114,15 @@ def ensure_segmentation(path: Path) -> None:
     print(segment_dataset(path, config, write=True).summary())
 
 
+def ensure_images(path: Path, size: str) -> None:
+    from gazegoal.envs.recorder import parse_size, render_dataset
+
+    with h5py.File(path, "r") as f:
+        if all("obs/stereo_left_image" in f["data"][k] for k in f["data"] if k.startswith("demo_")):
+            return
+    render_dataset(path, parse_size(size))
+
+
 def ensure_split(path: Path, fraction: float, seed: int) -> tuple[list[str], list[str]]:
     """robomimic's mask/train and mask/valid, made once per dataset by demo."""
     from gazegoal.dataset import demo_keys
@@ -117,15 +139,19 @@ def ensure_split(path: Path, fraction: float, seed: int) -> tuple[list[str], lis
         return [k.decode() for k in f["mask/train"]], [k.decode() for k in f["mask/valid"]]
 
 
-def relabel(path: Path, names: list[str], scheme: str, horizon: int, obs_space: gym.spaces.Dict, space):
-    """Dict observations (observation, achieved_goal, desired_goal) and actions of every step."""
-    from gazegoal.dataset import load_episodes
+def relabel(path: Path, names: list[str], scheme: str, horizon: int, obs_space: gym.spaces.Dict, space,
+            goal_images: str = "none", embed=None):
+    """Dict observations (observation, achieved_goal, desired_goal[, desired_goal_image]) and
+    actions of every step."""
+    from gazegoal.dataset import attach_goal_images, load_episodes
     from gazegoal.goals import goal_indices
 
     episodes, skipped = load_episodes(path, space, scheme if scheme != "none" else "final", names=names)
     if skipped:
         print(f"skipped {skipped} demos with an invalid segmentation")
-    obs, achieved, desired, actions = [], [], [], []
+    if goal_images != "none":
+        attach_goal_images(path, episodes, scheme, goal_images, horizon, embed)
+    obs, achieved, desired, images, actions = [], [], [], [], []
     with h5py.File(path, "r") as f:
         for episode in episodes:
             group = f["data"][episode.name]
@@ -136,10 +162,16 @@ def relabel(path: Path, names: list[str], scheme: str, horizon: int, obs_space: 
             if scheme == "none":
                 desired.append(np.zeros_like(episode.goals))
             else:
-                desired.append(episode.goals[goal_indices(scheme, len(episode), episode.boundaries, horizon)])
+                index = goal_indices(scheme, len(episode), episode.boundaries, horizon)
+                desired.append(episode.goals[index])
+                if episode.images is not None:
+                    images.append(np.stack([episode.images[i] for i in index.tolist()]))
             actions.append(np.asarray(group["actions"], dtype=np.float32))
     cat = lambda xs: torch.as_tensor(np.concatenate(xs))  # noqa: E731
-    return {"observation": cat(obs), "achieved_goal": cat(achieved), "desired_goal": cat(desired)}, cat(actions)
+    inputs = {"observation": cat(obs), "achieved_goal": cat(achieved), "desired_goal": cat(desired)}
+    if images:
+        inputs["desired_goal_image"] = cat(images)
+    return inputs, cat(actions)
 
 
 def main():
@@ -152,29 +184,39 @@ def main():
 
     from gazegoal.policies import NormalizedExtractor, observation_stats
 
+    if args.goal_images == "clip":
+        from gazegoal.features import ClipFeatures  # before any EGL context (see tests/conftest.py)
     path = ensure_dataset(args)
     ensure_segmentation(path)
+    if args.goal_images != "none":
+        ensure_images(path, args.image_size)
     train, valid = ensure_split(path, args.valid_fraction, args.seed)
     run = Path(args.out) / f"{args.task}-{args.goals}-{args.goal_source}-s{args.seed}-{digest(asdict(args))}"
     run.mkdir(parents=True, exist_ok=True)
 
     env_kwargs = dict(goals=args.goals, goal_source=args.goal_source, dataset=str(path), horizon=args.horizon,
                       demos=valid if args.goal_source == "demo" else train, max_episode_steps=args.max_steps)
+    if args.goal_images != "none":
+        env_kwargs.update(goal_images=args.goal_images, clip_pretrained=args.clip_pretrained)
     probe = gym.make(f"gazegoal:GazeGoal-{args.task}", **env_kwargs)
     inner_space = probe.unwrapped.observation_space
     goal_space = probe.get_wrapper_attr("space")
+    gripper_dims = list(probe.unwrapped.gripper_dims)
 
     # ---- training: maximum likelihood of the demonstrated actions
     policy_file = run / "policy.zip"
     if policy_file.exists():
         policy = MultiInputActorCriticPolicy.load(policy_file)
     else:
-        x_train, y_train = relabel(path, train, args.goals, args.horizon, inner_space, goal_space)
-        x_valid, y_valid = relabel(path, valid, args.goals, args.horizon, inner_space, goal_space)
+        embed = None
+        if args.goal_images == "clip":
+            embed = ClipFeatures(args.clip_pretrained).embed
+        x_train, y_train = relabel(path, train, args.goals, args.horizon, inner_space, goal_space, args.goal_images, embed)
+        x_valid, y_valid = relabel(path, valid, args.goals, args.horizon, inner_space, goal_space, args.goal_images, embed)
         policy = MultiInputActorCriticPolicy(
             probe.observation_space, probe.action_space, lambda _: args.lr, net_arch=[256, 256],
             features_extractor_class=NormalizedExtractor,
-            features_extractor_kwargs={"stats": observation_stats(x_train)},
+            features_extractor_kwargs={"stats": observation_stats({k: v for k, v in x_train.items() if v.dtype != torch.uint8})},
         )
         optimizer = torch.optim.Adam(policy.parameters(), lr=args.lr)
         generator = torch.Generator().manual_seed(args.seed)
@@ -216,6 +258,8 @@ def main():
     while len(results) < args.eval_episodes:
         with torch.no_grad():
             action, _ = policy.predict(obs, deterministic=True)
+        if args.binary_gripper:
+            action[:, gripper_dims] = np.where(action[:, gripper_dims] > 0, 1.0, -1.0)
         obs, _, terminated, truncated, info = vec.step(action)
         lengths += 1
         for i in np.flatnonzero(terminated | truncated):
