@@ -127,7 +127,8 @@ class DualArmTask(TwoArmEnv):
         gripper, and the task's ``policy_object_keys``. Joint velocities and accelerations are left
         out (noisy: a policy cloned from tens of demos overfits to them), and so are quaternions
         of symmetric objects, whose sign flips across demos for the same physical pose."""
-        hands = [f"robot{arm}_{key}" for arm in range(2) for key in ("eef_pos", "eef_quat", "gripper_qpos")]
+        hands = [f"robot{arm}_{key}" for arm in range(2)
+                 for key in ("eef_pos", "eef_quat", "gripper_qpos", "joint_vel")]
         return hands + list(self.policy_object_keys)
 
     def landmarks(self) -> dict[str, np.ndarray]:

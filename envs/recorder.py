@@ -4,6 +4,12 @@ Demo ``i`` of a collection with seed ``S`` is attempted with seeds ``S, S+1, ...
 fails the task's success check, or whose simulation goes unstable, is counted and the next seed is
 tried. Attempts run in worker processes, but demos are written by the main process in seed order,
 so the file depends only on ``--seed`` and ``--demos``, never on ``--workers``.
+
+``action_noise`` (DART, Laskey et al. 2017) perturbs the executed position commands with Gaussian
+noise of that std (action units; 1 = 5 cm a step) while the expert, which re-reads the scene every
+step, corrects for it. ``actions`` holds what was executed (replaying them from the first state
+reproduces the demo); ``expert_actions`` the expert's clean commands, the labels to clone: the
+demos then show how to recover from the small errors a cloned policy makes.
 """
 
 from __future__ import annotations
@@ -27,10 +33,11 @@ from .expert import Expert
 from .oracle import GazeOracle, OperatorProfile
 from .moveflask import MoveFlask
 from .opencap import OpenCap
+from .wrapcandy import WrapCandy
 
 log = logging.getLogger(__name__)
 
-TASKS = {"OpenCap": OpenCap, "MoveFlask": MoveFlask}
+TASKS = {"OpenCap": OpenCap, "MoveFlask": MoveFlask, "WrapCandy": WrapCandy}
 MAX_STEPS = 600
 
 
@@ -60,15 +67,20 @@ class Attempt:
     model_file: str = ""
 
 
-def run_episode(env, seed: int, profile: OperatorProfile, images: bool) -> Attempt:
+POSITION_DIMS = np.r_[0:3, 7:10]  # per arm: the position deltas
+
+
+def run_episode(env, seed: int, profile: OperatorProfile, images: bool, action_noise: float = 0.0) -> Attempt:
     """One demonstration attempt on an existing environment."""
     env.rng = np.random.default_rng([seed, 0])  # the scene
     rng = np.random.default_rng([seed, 1])  # the operator
+    noise_rng = np.random.default_rng([seed, 2])
     env.reset()
     env.start_episode()
     oracle = GazeOracle(env, profile, rng)
     expert = Expert(env, env.expert_plan(rng, oracle.reach_delays()))
-    rec: dict[str, list] = {k: [] for k in ("states", "actions", "rewards", "subtask", "gaze_landmark", "gaze_phase")}
+    rec: dict[str, list] = {k: [] for k in ("states", "actions", "expert_actions", "rewards", "subtask",
+                                            "gaze_landmark", "gaze_phase")}
     rec["obs/gaze"] = []
     obs_keys = None
     obs = env._get_observations(force_update=True)
@@ -93,8 +105,12 @@ def run_episode(env, seed: int, profile: OperatorProfile, images: bool) -> Attem
         rec["gaze_landmark"].append(landmark)
         rec["gaze_phase"].append(phase)
         rec["obs/gaze"].append(gaze)
-        obs, reward, _, _ = env.step(action)
-        rec["actions"].append(action.astype(np.float32))
+        executed = action.copy()
+        if action_noise > 0:
+            executed[POSITION_DIMS] = np.clip(executed[POSITION_DIMS] + noise_rng.normal(0, action_noise, 6), -1, 1)
+        obs, reward, _, _ = env.step(executed)
+        rec["actions"].append(executed.astype(np.float32))
+        rec["expert_actions"].append(action.astype(np.float32))
         rec["rewards"].append(reward)
         if env.is_unstable():
             return Attempt(seed, False, "unstable simulation")
@@ -111,19 +127,19 @@ _WORKER_ENV = None
 
 
 def _worker_attempt(args) -> Attempt:
-    task, seed, profile, image_size = args
+    task, seed, profile, image_size, action_noise = args
     global _WORKER_ENV
     if _WORKER_ENV is None:
         _WORKER_ENV = make_task(task, image_size=image_size or (320, 180), render_images=image_size is not None)
     try:
-        return run_episode(_WORKER_ENV, seed, profile, images=image_size is not None)
+        return run_episode(_WORKER_ENV, seed, profile, images=image_size is not None, action_noise=action_noise)
     except Exception as exc:  # a MuJoCo error is a failed attempt, not a failed collection
         _WORKER_ENV = None
         return Attempt(seed, False, f"simulation error: {exc}")
 
 
 def _check_resume(f: h5py.File, out: Path, meta: dict) -> None:
-    for key in ("task", "seed", "image_size", "operator"):
+    for key in ("task", "seed", "image_size", "operator", "action_noise"):
         stored = f["data"].attrs.get(key)
         if stored is not None and str(stored) != str(meta[key]):
             raise ValueError(f"{out}: cannot resume: it was collected with {key}={stored}, not {meta[key]}")
@@ -138,6 +154,7 @@ def collect(
     image_size: tuple[int, int] | None = None,
     resume: bool = False,
     profile: OperatorProfile | None = None,
+    action_noise: float = 0.0,
 ) -> dict:
     """Collect ``demos`` successful demonstrations into ``out``; returns a summary."""
     if task not in TASKS:
@@ -155,6 +172,7 @@ def collect(
         "seed": seed,
         "image_size": json.dumps(list(image_size) if image_size else None),
         "operator": json.dumps(profile.to_dict()),
+        "action_noise": float(action_noise),
     }
     failures: dict[str, int] = {}
     with h5py.File(out, "a") as f:
@@ -181,7 +199,7 @@ def collect(
         try:
             while len(done) < demos:
                 batch = list(range(next_seed, next_seed + max(workers, demos - len(done))))
-                jobs = [(task, s, profile, image_size) for s in batch]
+                jobs = [(task, s, profile, image_size, action_noise) for s in batch]
                 results = pool.map(_worker_attempt, jobs) if pool else map(_worker_attempt, jobs)
                 for attempt in results:
                     next_seed = attempt.seed + 1

@@ -22,6 +22,7 @@ def _collect(args) -> int:
         workers=args.workers,
         image_size=image_size,
         resume=args.resume,
+        action_noise=args.action_noise,
     )
     print(
         f"wrote {summary['demos']} {args.task} demos to {summary['out']} "
@@ -158,6 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
     group.add_argument("--images", default="320x180", help="stereo image size WxH")
     group.add_argument("--no-images", action="store_true", help="record states only (render later)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted collection")
+    p.add_argument("--action-noise", type=float, default=0.0,
+                   help="std of the noise on executed position commands (DART); labels stay clean")
     p.set_defaults(func=_collect)
 
     p = sub.add_parser("render", help="add stereo images to a dataset by replaying its states")

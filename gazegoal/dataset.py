@@ -2,11 +2,12 @@
 
 Layout of a gazegoal dataset (robomimic's, see its docs)::
 
-    data                      attrs: total, env_args (JSON), task, seed, operator (JSON),
+    data                      attrs: total, env_args (JSON), task, seed, operator (JSON), action_noise,
                                      nominal_frame [W, H], control_freq, failures
     data/demo_<i>             attrs: num_samples, seed, model_file, complete
         states    (T, S)      MuJoCo flattened state before each action
-        actions   (T, 14)     per arm: dx dy dz, axis-angle, gripper
+        actions   (T, 14)     executed, per arm: dx dy dz, axis-angle, gripper
+        expert_actions (T, 14) the expert's commands (differ from actions under --action-noise)
         rewards, dones (T,)
         subtask       (T,)    ground-truth sub-task index
         gaze_landmark (T,)    landmark actually fixated (-1: glance elsewhere or blink)

@@ -9,14 +9,21 @@ import torch
 from stable_baselines3.common.torch_layers import CombinedExtractor
 
 
+STD_FLOOR = 0.01
+
+
 class NormalizedExtractor(CombinedExtractor):
-    """``CombinedExtractor`` after ``(x - mean) / std`` per key (std floored at 1e-3)."""
+    """``CombinedExtractor`` after ``(x - mean) / std`` per key.
+
+    The std is floored at 1 cm (or 0.01 of a unit): a dimension that barely varies in the demos
+    (the bottle's tilt) would otherwise blow up to tens of stds at the first disturbance.
+    """
 
     def __init__(self, observation_space, stats: dict[str, tuple[np.ndarray, np.ndarray]]):
         super().__init__(observation_space)
         for key, (mean, std) in stats.items():
             self.register_buffer(f"mean_{key}", torch.as_tensor(mean, dtype=torch.float32))
-            self.register_buffer(f"std_{key}", torch.as_tensor(np.maximum(std, 1e-3), dtype=torch.float32))
+            self.register_buffer(f"std_{key}", torch.as_tensor(np.maximum(std, STD_FLOOR), dtype=torch.float32))
         self.keys = list(stats)
 
     def forward(self, observations):

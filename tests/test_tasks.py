@@ -13,14 +13,14 @@ import pytest
 
 import gazegoal  # noqa: F401  (registers the ids)
 from gazegoal.dataset import demo_keys
-from gazegoal.envs.oracle import GazeOracle
+from gazegoal.envs.oracle import GazeOracle, OperatorProfile
 from gazegoal.envs.recorder import TASKS as RECORDER_TASKS
 from gazegoal.envs.recorder import collect, make_task, render_dataset, run_episode
 from gazegoal.metrics import true_transitions
 
 from conftest import IMAGE_SIZE
 
-TASKS = ["MoveFlask"]
+TASKS = ["MoveFlask", "WrapCandy"]
 
 
 @pytest.fixture(scope="module", params=TASKS)
@@ -34,7 +34,7 @@ def test_experts_succeed_with_monotone_subtasks_and_leading_gaze(recorded):
     task, path, summary = recorded
     assert summary["demos"] == 2
     n_subtasks = len(RECORDER_TASKS[task].subtasks)
-    latency = RECORDER_TASKS[task].operator.latency_steps
+    latency = (RECORDER_TASKS[task].operator or OperatorProfile()).latency_steps
     with h5py.File(path) as f:
         assert f["data"].attrs["task"] == task
         for key in demo_keys(f):
@@ -67,7 +67,7 @@ def test_gaze_lands_on_the_landmark_in_both_eyes(task):
     env.reset()
     env.start_episode()
     env.sim.forward()
-    quiet = dataclasses.replace(env.operator, bias_deg=0, jitter_deg=0, blink_per_s=0, glance_per_s=0,
+    quiet = dataclasses.replace(env.operator or OperatorProfile(), bias_deg=0, jitter_deg=0, blink_per_s=0, glance_per_s=0,
                                 lookahead_prob=0, early_destination_prob=0)
     gaze, landmark, phase = GazeOracle(env, quiet, np.random.default_rng(0)).step(subtask=0)
     assert landmark == phase == 0
@@ -127,6 +127,25 @@ def test_moveflask_operator_sometimes_looks_at_the_destination_first():
     landmark, subtask = attempt.data["gaze_landmark"], attempt.data["subtask"]
     before_grasp = landmark[: np.flatnonzero(subtask)[0]]
     assert np.sum(before_grasp == 1) >= always.early_destination_steps[0]
+
+
+def test_wrapcandy_sheet_folds_but_success_needs_the_candy_under_it():
+    from gazegoal.envs.expert import Confirm, Expert
+
+    env = make_task("WrapCandy")
+    env.rng = np.random.default_rng([6, 0])
+    env.reset()
+    env.start_episode()
+    plan = env.expert_plan(np.random.default_rng(0), [3, 3, 3, 3])
+    confirms = [i for i, step in enumerate(plan) if isinstance(step, Confirm)]
+    expert = Expert(env, plan[confirms[1] + 1 :])  # straight to the corner: the candy stays aside
+    for _ in range(400):
+        if expert.done:
+            break
+        env.step(expert.act())
+    assert env.flap_angle > np.deg2rad(150), "carrying the corner along the arc folds the flap over"
+    assert np.linalg.norm(env.sheet_pos[:2] - env._sheet_start[:2]) < 0.01, "the base panel stays put"
+    assert not env._check_success() and expert.failed
 
 
 @pytest.mark.parametrize("task", TASKS)

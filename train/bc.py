@@ -39,6 +39,7 @@ class Args:
     task: str = "OpenCap"
     dataset: str = "data/opencap.hdf5"
     demos: int = 20  # demos to collect when the dataset does not exist
+    action_noise: float = 0.1  # DART noise of that collection (labels stay the expert's)
     goal_source: str = "learned"  # demo | learned (where sub-goals come from at test time)
     seed: int = 0
     epochs: int = 200
@@ -52,6 +53,8 @@ class Args:
     goal_images: str = "none"  # none | stereo | clip (the goal frame's image as an extra input)
     clip_pretrained: str = "laion2b_s34b_b79k"  # open_clip tag or checkpoint for --goal-images clip
     image_size: str = "96x54"  # rendered when --goal-images needs frames and the dataset has none
+    videos: int = 0  # GIFs of the first N evaluation episodes (head camera)
+    tensorboard: bool = False  # log the losses to DIR/tb (needs the tensorboard package)
     out: str = "runs"
 
 
@@ -77,6 +80,11 @@ def parse_args() -> Args:
     if args.goal_images != "none" and (args.goal_source != "demo" or args.goals == "none"):
         parser.error("--goal-images needs --goal-source demo and a goal scheme (a learned predictor outputs "
                      "goal vectors, not frames)")
+    if args.tensorboard:
+        try:
+            import tensorboard  # noqa: F401
+        except ImportError:
+            parser.error("--tensorboard needs the tensorboard package: pip install -e '.[tb]'")
     if args.epochs < 1 or args.eval_episodes < 0 or args.workers < 1:
         parser.error("--epochs and --workers must be >= 1, --eval-episodes >= 0")
     return args
@@ -97,7 +105,7 @@ def ensure_dataset(args: Args) -> Path:
             raise SystemExit(f"bc.py: {path} holds {task or 'unknown'} demos, not --task {args.task}")
         return path
     path.parent.mkdir(parents=True, exist_ok=True)
-    collect(args.task, demos=args.demos, seed=args.seed, out=path, workers=args.workers)
+    collect(args.task, demos=args.demos, seed=args.seed, out=path, workers=args.workers, action_noise=args.action_noise)
     return path
 
 
@@ -166,12 +174,66 @@ def relabel(path: Path, names: list[str], scheme: str, horizon: int, obs_space: 
                 desired.append(episode.goals[index])
                 if episode.images is not None:
                     images.append(np.stack([episode.images[i] for i in index.tolist()]))
-            actions.append(np.asarray(group["actions"], dtype=np.float32))
+            labels = "expert_actions" if "expert_actions" in group else "actions"
+            actions.append(np.asarray(group[labels], dtype=np.float32))
     cat = lambda xs: torch.as_tensor(np.concatenate(xs))  # noqa: E731
     inputs = {"observation": cat(obs), "achieved_goal": cat(achieved), "desired_goal": cat(desired)}
     if images:
         inputs["desired_goal_image"] = cat(images)
     return inputs, cat(actions)
+
+
+def evaluate(task: str, env_kwargs: dict, act, episodes: int, workers: int, seed: int = 0) -> list[dict]:
+    """Roll out ``act`` (batched observations -> actions) for ``episodes`` episodes on ``workers`` cores."""
+    n_envs = min(workers, episodes)
+    make = lambda: gym.make(f"gazegoal:GazeGoal-{task}", **env_kwargs)  # noqa: E731
+    # no autoreset: each episode is reset with its own seed, so episode i always starts from the
+    # same initial state (held-out demo i % n for demo goals) whatever the number of workers
+    manual = gym.vector.AutoresetMode.DISABLED
+    vec = (gym.vector.AsyncVectorEnv([make] * n_envs, context="forkserver", autoreset_mode=manual) if n_envs > 1
+           else gym.vector.SyncVectorEnv([make], autoreset_mode=manual))
+    episode_seed = lambda i: 10_000 + seed * 1000 + i  # noqa: E731
+    episode_of = list(range(n_envs))
+    obs, _ = vec.reset(seed=[episode_seed(i) for i in episode_of])
+    results, lengths = {}, np.zeros(n_envs, dtype=int)
+    bar = tqdm(total=episodes, desc="evaluate", unit="episode")
+    while len(results) < episodes:
+        action = act(obs)
+        obs, _, terminated, truncated, info = vec.step(action)
+        lengths += 1
+        done = np.flatnonzero(terminated | truncated)
+        for i in done:
+            if episode_of[i] < episodes and episode_of[i] not in results:
+                results[episode_of[i]] = {"success": bool(info["success"][i]),
+                                          "subgoals": int(info["subgoals_reached"][i]), "length": int(lengths[i])}
+                bar.update(1)
+            episode_of[i] = max(episode_of) + 1  # past the last episode, an env idles until the others finish
+            lengths[i] = 0
+        if len(done) and len(results) < episodes:
+            mask = np.zeros(n_envs, dtype=bool)
+            mask[done] = True
+            obs, _ = vec.reset(seed=[episode_seed(i) for i in episode_of], options={"reset_mask": mask})
+    bar.close()
+    vec.close()
+    return [results[i] for i in range(episodes)]
+
+
+def save_videos(run: Path, args: Args, env_kwargs: dict, act) -> None:
+    """GIFs of the first ``--videos`` evaluation episodes from the left head camera."""
+    from PIL import Image
+
+    env = gym.make(f"gazegoal:GazeGoal-{args.task}", render_mode="rgb_array", image_size=(240, 135), **env_kwargs)
+    for i in tqdm(range(args.videos), desc="videos", unit="episode"):
+        obs, _ = env.reset(seed=10_000 + args.seed * 1000 + i)
+        frames, done = [env.render()], False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(act({k: v[None] for k, v in obs.items()})[0])
+            frames.append(env.render())
+            done = terminated or truncated
+        outcome = "success" if info["success"] else "failure"
+        Image.fromarray(frames[0]).save(run / f"rollout_{i}_{outcome}.gif", save_all=True, duration=100, loop=0,
+                                        append_images=[Image.fromarray(f) for f in frames[1:]])
+    env.close()
 
 
 def main():
@@ -221,6 +283,11 @@ def main():
         optimizer = torch.optim.Adam(policy.parameters(), lr=args.lr)
         generator = torch.Generator().manual_seed(args.seed)
         log = []
+        writer = None
+        if args.tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            writer = SummaryWriter(run / "tb")
         for epoch in tqdm(range(args.epochs), desc="train", unit="epoch"):
             policy.train()
             order = torch.randperm(len(y_train), generator=generator)
@@ -237,6 +304,10 @@ def main():
             with torch.no_grad():
                 _, log_prob, _ = policy.evaluate_actions(x_valid, y_valid)
             log.append({"epoch": epoch, "train_nll": float(np.mean(losses)), "valid_nll": float(-log_prob.mean())})
+            if writer:
+                writer.add_scalars("nll", {k: log[-1][k] for k in ("train_nll", "valid_nll")}, epoch)
+        if writer:
+            writer.close()
         policy.save(policy_file)
         (run / "train_log.json").write_text(json.dumps(log, indent=1))
         print(f"train NLL {log[0]['train_nll']:.3f} -> {log[-1]['train_nll']:.3f}, valid NLL {log[-1]['valid_nll']:.3f}")
@@ -244,32 +315,20 @@ def main():
     probe.close()
 
     # ---- evaluation: rollouts in simulation on unseen initial states
-    metrics_file = run / "metrics.json"
-    if args.eval_episodes == 0 or metrics_file.exists():
-        return
-    n_envs = min(args.workers, args.eval_episodes)
-    make = lambda: gym.make(f"gazegoal:GazeGoal-{args.task}", **env_kwargs)  # noqa: E731
-    vec = (gym.vector.AsyncVectorEnv([make] * n_envs, context="forkserver") if n_envs > 1
-           else gym.vector.SyncVectorEnv([make]))
-    seeds = [10_000 + args.seed * 1000 + i for i in range(n_envs)]
-    obs, _ = vec.reset(seed=seeds)
-    results, started, lengths = [], time.time(), np.zeros(n_envs, dtype=int)
-    bar = tqdm(total=args.eval_episodes, desc="evaluate", unit="episode")
-    while len(results) < args.eval_episodes:
+    def act(obs):
         with torch.no_grad():
             action, _ = policy.predict(obs, deterministic=True)
         if args.binary_gripper:
-            action[:, gripper_dims] = np.where(action[:, gripper_dims] > 0, 1.0, -1.0)
-        obs, _, terminated, truncated, info = vec.step(action)
-        lengths += 1
-        for i in np.flatnonzero(terminated | truncated):
-            if len(results) < args.eval_episodes:
-                results.append({"success": bool(info["success"][i]), "subgoals": int(info["subgoals_reached"][i]),
-                                "length": int(lengths[i])})
-                bar.update(1)
-            lengths[i] = 0
-    bar.close()
-    vec.close()
+            action[..., gripper_dims] = np.where(action[..., gripper_dims] > 0, 1.0, -1.0)
+        return action
+
+    metrics_file = run / "metrics.json"
+    if args.videos and not list(run.glob("rollout_*.gif")):
+        save_videos(run, args, env_kwargs, act)
+    if args.eval_episodes == 0 or metrics_file.exists():
+        return
+    started = time.time()
+    results = evaluate(args.task, env_kwargs, act, args.eval_episodes, args.workers, args.seed)
     successes = sum(r["success"] for r in results)
     low, high = wilson(successes, len(results))
     metrics = {

@@ -1,0 +1,111 @@
+"""Behaviour-cloning speed: training samples/s and evaluation episodes/min.
+
+    MUJOCO_GL=egl python tests/bench/bench_bc.py [--samples 20000] [--epochs 3] [--episodes 4]
+
+1. train/bc.py's training step (SB3 ``MultiInputActorCriticPolicy`` with the standardising
+   extractor, action NLL, Adam) against a bare torch loop on the same MLP (256-256 tanh, Gaussian
+   with a learned state-independent std) on the same tensors, in this process;
+2. evaluation episodes/min through train/bc.py's ``evaluate`` (vector env of registered ids,
+   goals none, random-weight policy) with 1 and 2 workers.
+"""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3.common.policies import MultiInputActorCriticPolicy
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "train"))
+from bc import evaluate  # noqa: E402
+
+from gazegoal.policies import NormalizedExtractor, observation_stats  # noqa: E402
+
+OBS, GOAL, ACT = 49, 16, 14  # OpenCap's sizes
+
+
+def batches(n, batch_size, generator):
+    order = torch.randperm(n, generator=generator)
+    return [order[i : i + batch_size] for i in range(0, n, batch_size)]
+
+
+def sb3_rate(x, y, epochs, batch_size):
+    space = gym.spaces.Dict({k: gym.spaces.Box(-np.inf, np.inf, (v.shape[1],), np.float32) for k, v in x.items()})
+    actions = gym.spaces.Box(-1, 1, (ACT,), np.float32)
+    policy = MultiInputActorCriticPolicy(space, actions, lambda _: 1e-3, net_arch=[256, 256],
+                                         features_extractor_class=NormalizedExtractor,
+                                         features_extractor_kwargs={"stats": observation_stats(x)})
+    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-3)
+    generator = torch.Generator().manual_seed(0)
+    t0 = time.perf_counter()
+    for _ in range(epochs):
+        for idx in batches(len(y), batch_size, generator):
+            _, log_prob, _ = policy.evaluate_actions({k: v[idx] for k, v in x.items()}, y[idx])
+            loss = -log_prob.mean()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+    return epochs * len(y) / (time.perf_counter() - t0)
+
+
+def bare_rate(x, y, epochs, batch_size):
+    inputs = torch.cat(list(x.values()), dim=1)
+    mean, std = inputs.mean(0), inputs.std(0).clamp_min(0.01)
+    net = torch.nn.Sequential(torch.nn.Linear(inputs.shape[1], 256), torch.nn.Tanh(), torch.nn.Linear(256, 256),
+                              torch.nn.Tanh(), torch.nn.Linear(256, ACT))
+    log_std = torch.nn.Parameter(torch.zeros(ACT))
+    optimizer = torch.optim.Adam([*net.parameters(), log_std], lr=1e-3)
+    generator = torch.Generator().manual_seed(0)
+    t0 = time.perf_counter()
+    for _ in range(epochs):
+        for idx in batches(len(y), batch_size, generator):
+            dist = torch.distributions.Normal(net((inputs[idx] - mean) / std), log_std.exp())
+            loss = -dist.log_prob(y[idx]).sum(-1).mean()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+    return epochs * len(y) / (time.perf_counter() - t0)
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--samples", type=int, default=20000)
+    parser.add_argument("--epochs", type=int, default=3)
+    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--episodes", type=int, default=4)
+    parser.add_argument("--max-steps", type=int, default=100)
+    args = parser.parse_args()
+
+    torch.manual_seed(0)
+    x = {"observation": torch.randn(args.samples, OBS), "achieved_goal": torch.randn(args.samples, GOAL),
+         "desired_goal": torch.randn(args.samples, GOAL)}
+    y = torch.rand(args.samples, ACT) * 2 - 1
+    bare_rate(x, y, 1, args.batch_size)  # warm-up
+    bare = bare_rate(x, y, args.epochs, args.batch_size)
+    ours = sb3_rate(x, y, args.epochs, args.batch_size)
+    print(f"training: bare torch {bare:.0f} samples/s, bc.py's SB3 policy {ours:.0f} samples/s, "
+          f"ratio {ours / bare:.2f}")
+
+    probe = gym.make("gazegoal:GazeGoal-OpenCap")
+    policy = MultiInputActorCriticPolicy(probe.observation_space, probe.action_space, lambda _: 1e-3,
+                                         net_arch=[256, 256])
+    probe.close()
+
+    def act(obs):
+        with torch.no_grad():
+            return policy.predict(obs, deterministic=True)[0]
+
+    rates = {}
+    for workers in (1, 2):
+        t0 = time.perf_counter()
+        evaluate("OpenCap", {"max_episode_steps": args.max_steps}, act, args.episodes, workers)
+        rates[workers] = args.episodes / (time.perf_counter() - t0) * 60
+    print(f"evaluation ({args.max_steps}-step episodes): {rates[1]:.1f} episodes/min with 1 worker, "
+          f"{rates[2]:.1f} with 2 (x{rates[2] / rates[1]:.2f})")
+
+
+if __name__ == "__main__":
+    main()
