@@ -16,7 +16,11 @@ from .recorder import make_task
 
 
 class TaskEnv(gym.Env):
-    """Gymnasium view of a :class:`~envs.base.DualArmTask`; the reward is task success (0/1)."""
+    """Gymnasium view of a :class:`~envs.base.DualArmTask`; the reward is task success (0/1).
+
+    ``info["progress"]`` counts the ground-truth sub-tasks physically done so far, in order (the
+    task's own completion checks, latched): a graded outcome where success alone is too coarse.
+    """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
@@ -46,13 +50,18 @@ class TaskEnv(gym.Env):
         if state is not None:
             self.task.set_state(state)
         self.task.start_episode()
-        return self._observe(), {"success": False}
+        self._progress = 0
+        return self._observe(), {"success": False, "progress": 0}
 
     def step(self, action):
         self.task.step(np.asarray(action, dtype=np.float64))
         success = bool(self.task._check_success())
         unstable = bool(self.task.is_unstable())
-        return self._observe(), float(success), success, unstable, {"success": success, "unstable": unstable}
+        n_subtasks = len(self.task.subtasks)
+        while self._progress < n_subtasks and self.task.subtask_complete(self._progress):
+            self._progress += 1
+        info = {"success": success, "unstable": unstable, "progress": self._progress}
+        return self._observe(), float(success), success, unstable, info
 
     def render(self):
         if self.render_mode == "rgb_array":

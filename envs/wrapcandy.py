@@ -2,13 +2,14 @@
 
 The handkerchief is a jointed multi-panel sheet, not MuJoCo cloth. A 9 x 9 ``flexcomp`` grid in
 this scene ran at 2.7 steps/s against OpenCap's 39 in the same process (mujoco 3.3, 2 cores):
-at about 500 steps a demo, a 100-seed expert benchmark would take hours. The sheet is a 16 cm
+at about 500 steps a demo, a 100-seed expert benchmark would take hours. The sheet is a 22 cm
 square, 2 mm thick, in three bodies:
 
 * the base panel (a free body: the square with its top-left corner cut off), lying on a tablecloth;
 * the flap, the cut-off corner: an isosceles right triangle hinged to the base along the fold line,
-  perpendicular to the diagonal 8.5 cm from the corner, so that folded flat the corner lands
-  5.7 cm past the centre: over the far side of a candy lying at the centre;
+  perpendicular to the diagonal 9.9 cm from the corner, so that folded flat the corner lands
+  4.2 cm past the centre: over the far side of a candy lying at the centre (and, resting on the
+  1.4 cm candy, the flap still lies at about 160 deg);
 * a small tab standing at the corner, hinged to the flap parallel to the fold line and held upright
   by a weak spring: the corner a hand pinches. The tab turns in its hinge as the flap turns over,
   so a hand that keeps pointing down can carry the corner along the fold's arc, as a pinch would.
@@ -28,9 +29,9 @@ from scipy.spatial.transform import Rotation
 from .base import DualArmTask
 from .expert import Confirm, Move, Wait, gripper_frame
 
-HALF = 0.08  # half the side of the square
+HALF = 0.11  # half the side of the square
 THICKNESS = 0.002
-FOLD = 0.072  # distance of the fold line from the corner, along the diagonal
+FOLD = 0.099  # distance of the fold line from the corner, along the diagonal
 TAB_INSET = 0.005  # the tab stands this far from the corner, towards the fold line
 TAB_HALF = (0.004, 0.012, 0.012)  # thin along the diagonal (the fingers close across it), 2.4 cm tall
 GRIP_HEIGHT = 0.014  # where the fingers pinch the tab, above the flap
@@ -143,14 +144,14 @@ class WrapCandy(DualArmTask):
         super()._reset_internal()
         top = self.table_offset[2]
         sheet_yaw = self.rng.uniform(-0.3, 0.3)
-        sheet = np.array([self.rng.uniform(-0.08, -0.02), self.rng.uniform(0.05, 0.08), top + THICKNESS])
+        sheet = np.array([self.rng.uniform(-0.13, -0.07), self.rng.uniform(0.06, 0.09), top + THICKNESS])
         self.sim.data.set_joint_qpos("wrapcandy_sheet_joint", np.concatenate([sheet, _yaw_quat(sheet_yaw)]))
         self.sim.data.qpos[self.fold_qpos] = 0.0
         self.sim.data.qpos[self.tab_qpos] = 0.0
         # clear of the sheet, and left of the right upper arm, which hides the table's right edge
         # from the right eye
-        candy_y = sheet[1] - self.rng.uniform(0.13, 0.16)
-        candy = np.array([self.rng.uniform(-0.08, 0.0), candy_y, top + CANDY_HALF[2]])
+        candy_y = sheet[1] - self.rng.uniform(0.165, 0.185)
+        candy = np.array([self.rng.uniform(-0.05, 0.02), candy_y, top + CANDY_HALF[2]])
         candy_yaw = self.rng.uniform(-0.6, 0.6)
         self.sim.data.set_joint_qpos("wrapcandy_candy_joint", np.concatenate([candy, _yaw_quat(candy_yaw)]))
         self.sim.forward()

@@ -73,14 +73,20 @@ def heatmaps(grids: dict, windows, thetas, n_demos: int, title: str, path=None):
 
 
 def result_bars(summary: list[dict], path=None):
-    """Success rate per setting with its 95 % interval."""
-    fig, ax = plt.subplots(figsize=(1.1 * len(summary) + 2, 3.2))
+    """Success rate per setting with its 95 % interval, and (when given) mean sub-tasks done."""
+    panels = 2 if all("subtasks_done" in s for s in summary) else 1
+    fig, axes = plt.subplots(1, panels, figsize=(panels * (0.9 * len(summary) + 1.5), 3.2), squeeze=False)
+    ticks = (range(len(summary)), [s["setting"] for s in summary])
     rates = [s["success"] / max(s["episodes"], 1) for s in summary]
     err = [[r - s["low"] for r, s in zip(rates, summary)], [s["high"] - r for r, s in zip(rates, summary)]]
-    ax.bar(range(len(summary)), rates, yerr=err, capsize=4, color="tab:blue")
-    ax.set_xticks(range(len(summary)), [s["setting"] for s in summary], rotation=30, ha="right", fontsize=8)
-    ax.set_ylim(0, 1)
-    ax.set_ylabel("success rate")
+    axes[0, 0].bar(ticks[0], rates, yerr=err, capsize=4, color="tab:blue")
+    axes[0, 0].set_ylim(0, 1)
+    axes[0, 0].set_ylabel("success rate (95 % CI)")
+    if panels == 2:
+        axes[0, 1].bar(ticks[0], [s["subtasks_done"] for s in summary], color="tab:green")
+        axes[0, 1].set_ylabel("sub-tasks done (mean)")
+    for ax in axes[0]:
+        ax.set_xticks(*ticks, rotation=30, ha="right", fontsize=8)
     fig.tight_layout()
     return _save(fig, path)
 

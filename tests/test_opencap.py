@@ -294,3 +294,19 @@ def test_registered_with_robosuite():
     obs = env.reset()
     assert env.action_dim == 14 and env.control_freq == 10
     assert {"bottle_pos", "cap_pos", "cap_turn", "robot0_eef_pos", "robot1_eef_pos"} <= set(obs)
+
+
+def test_action_noise_executes_perturbed_commands_and_keeps_clean_labels(env):
+    from gazegoal.envs.recorder import POSITION_DIMS, run_episode
+
+    attempt = run_episode(env, 1, OperatorProfile(), images=False, action_noise=0.1)
+    assert attempt.success, "the expert recovers from the perturbations it is given"
+    executed, labels = attempt.data["actions"], attempt.data["expert_actions"]
+    assert np.abs(executed[:, POSITION_DIMS] - labels[:, POSITION_DIMS]).mean() > 0.03
+    others = np.setdiff1d(np.arange(14), POSITION_DIMS)
+    np.testing.assert_array_equal(executed[:, others], labels[:, others])
+    states = attempt.data["states"]
+    env.set_state(states[0])
+    for t in range(40):  # the executed actions, not the labels, reproduce the recorded states
+        env.step(executed[t].astype(np.float64))
+    np.testing.assert_allclose(env.get_state(), states[40], atol=1e-6)

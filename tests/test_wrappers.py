@@ -76,6 +76,7 @@ def test_replaying_a_demo_reaches_every_subgoal(segmented):
             break
     assert success
     assert info["subgoals_reached"] == info["subtask"] == 2
+    assert info["progress"] == 2, "both ground-truth sub-tasks are physically done"
 
 
 @pytest.mark.parametrize("goals, source", [("none", "demo"), ("gaze", "demo"), ("fixed", "learned")])

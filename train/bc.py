@@ -9,15 +9,18 @@ Stages, each skipped when its output exists and matches its parameters:
 3. split demos into train/valid (robomimic's ``mask/train`` and ``mask/valid``) and relabel every
    step with its goal under the chosen scheme;
 4. train an SB3 ``MultiInputPolicy`` over the wrapper's Dict observation (inputs standardised
-   with the training demos' statistics) by maximum likelihood of the demo actions (the policy can be fine-tuned with PPO/SAC, or SAC + HER on the wrapper's
-   ``compute_reward``);
+   with the training demos' statistics) by maximum likelihood of the expert's actions, keeping
+   the epoch with the best validation loss (the policy can be fine-tuned with PPO/SAC, or
+   SAC + HER on the wrapper's ``compute_reward``);
 5. evaluate by rollouts through ``gym.make("GazeGoal-<Task>")`` on initial states the policy never
-   saw (held-out demos for ``--goal-source demo``, fresh seeds for ``learned``), in a vector env.
+   saw (held-out demos for ``--goal-source demo``, fresh seeds for ``learned``), in a vector env
+   with one seed per episode; optionally save GIFs of the first ``--videos`` episodes.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import hashlib
 import json
 import os
@@ -204,7 +207,7 @@ def evaluate(task: str, env_kwargs: dict, act, episodes: int, workers: int, seed
         done = np.flatnonzero(terminated | truncated)
         for i in done:
             if episode_of[i] < episodes and episode_of[i] not in results:
-                results[episode_of[i]] = {"success": bool(info["success"][i]),
+                results[episode_of[i]] = {"success": bool(info["success"][i]), "progress": int(info["progress"][i]),
                                           "subgoals": int(info["subgoals_reached"][i]), "length": int(lengths[i])}
                 bar.update(1)
             episode_of[i] = max(episode_of) + 1  # past the last episode, an env idles until the others finish
@@ -304,13 +307,18 @@ def main():
             with torch.no_grad():
                 _, log_prob, _ = policy.evaluate_actions(x_valid, y_valid)
             log.append({"epoch": epoch, "train_nll": float(np.mean(losses)), "valid_nll": float(-log_prob.mean())})
+            if log[-1]["valid_nll"] <= min(entry["valid_nll"] for entry in log):
+                best = copy.deepcopy(policy.state_dict())  # robomimic keeps the best-validation checkpoint
             if writer:
                 writer.add_scalars("nll", {k: log[-1][k] for k in ("train_nll", "valid_nll")}, epoch)
         if writer:
             writer.close()
+        policy.load_state_dict(best)
         policy.save(policy_file)
         (run / "train_log.json").write_text(json.dumps(log, indent=1))
-        print(f"train NLL {log[0]['train_nll']:.3f} -> {log[-1]['train_nll']:.3f}, valid NLL {log[-1]['valid_nll']:.3f}")
+        best_epoch = min(log, key=lambda entry: entry["valid_nll"])["epoch"]
+        print(f"train NLL {log[0]['train_nll']:.3f} -> {log[-1]['train_nll']:.3f}, valid NLL {log[-1]['valid_nll']:.3f}; "
+              f"kept epoch {best_epoch} (valid NLL {log[best_epoch]['valid_nll']:.3f})")
 
     probe.close()
 
@@ -337,12 +345,14 @@ def main():
         "success_rate": successes / len(results),
         "success_ci95": [low, high],
         "mean_subgoals_reached": float(np.mean([r["subgoals"] for r in results])),
+        "mean_subtasks_done": float(np.mean([r["progress"] for r in results])),
         "mean_length": float(np.mean([r["length"] for r in results])),
         "episodes_per_min": len(results) / (time.time() - started) * 60,
     }
     metrics_file.write_text(json.dumps(metrics, indent=1))
     print(f"{args.goals}: success {successes}/{len(results)} ({metrics['success_rate']:.0%}, "
-          f"95% CI {low:.2f}-{high:.2f}), sub-goals reached {metrics['mean_subgoals_reached']:.2f}; {run}")
+          f"95% CI {low:.2f}-{high:.2f}), sub-goals reached {metrics['mean_subgoals_reached']:.2f}, "
+          f"sub-tasks done {metrics['mean_subtasks_done']:.2f}; {run}")
 
 
 if __name__ == "__main__":

@@ -32,6 +32,8 @@ class Args:
     task: str = "OpenCap"
     dataset: str = "data/opencap.hdf5"
     demos: int = 20
+    action_noise: float = 0.1  # DART noise when bc.py collects the dataset
+    settings: str = "all"  # comma-separated names from SETTINGS (spaces and '=' dropped: fixedH10)
     seeds: int = 3
     epochs: int = 200
     eval_episodes: int = 50
@@ -56,12 +58,21 @@ def parse_args() -> Args:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     for name, default in asdict(Args()).items():
         parser.add_argument(f"--{name.replace('_', '-')}", type=type(default), default=default)
-    return Args(**vars(parser.parse_args()))
+    args = Args(**vars(parser.parse_args()))
+    known = [key(name) for name, _ in SETTINGS]
+    unknown = set(args.settings.split(",")) - set(known) - {"all"}
+    if unknown:
+        parser.error(f"unknown settings {sorted(unknown)}; choose from {', '.join(known)}")
+    return args
+
+
+def key(name: str) -> str:
+    return name.replace(" ", "").replace("=", "")
 
 
 def bc(args: Args, dataset: Path, flags: list[str], seed: int, out: Path) -> dict:
     command = [sys.executable, str(HERE / "bc.py"), "--task", args.task, "--dataset", str(dataset),
-               "--demos", str(args.demos), "--seed", str(seed), "--epochs", str(args.epochs),
+               "--demos", str(args.demos), "--action-noise", str(args.action_noise), "--seed", str(seed), "--epochs", str(args.epochs),
                "--eval-episodes", str(args.eval_episodes), "--goal-source", args.goal_source,
                "--workers", str(args.workers), "--out", str(out), *flags]
     subprocess.run(command, check=True, env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
@@ -87,15 +98,17 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
     dataset = Path(args.dataset)
     rows = []
-    for name, flags in SETTINGS:
+    chosen = [(n, f) for n, f in SETTINGS if args.settings == "all" or key(n) in args.settings.split(",")]
+    for name, flags in chosen:
         for seed in range(args.seeds):
             data = dataset
             if name == "gaze-norefine":  # after "gaze", whose run collected the dataset
                 data = unrefined_copy(dataset, out)
-            metrics = bc(args, data, flags, seed, out / name.replace(" ", "").replace("=", ""))
+            metrics = bc(args, data, flags, seed, out / key(name))
             rows.append({"setting": name, "seed": seed, "episodes": metrics["episodes"],
                          "success_rate": metrics["success_rate"], "ci_low": metrics["success_ci95"][0],
                          "ci_high": metrics["success_ci95"][1], "subgoals": metrics["mean_subgoals_reached"],
+                         "subtasks_done": metrics["mean_subtasks_done"],
                          "length": metrics["mean_length"]})
     write_results(rows, out, args)
 
@@ -115,14 +128,15 @@ def write_results(rows: list[dict], out: Path, args: Args) -> None:
         successes = int(round(sum(r["success_rate"] * r["episodes"] for r in group)))
         low, high = wilson(successes, episodes)
         summary.append({"setting": setting, "success": successes, "episodes": episodes, "low": low, "high": high,
-                        "subgoals": float(np.mean([r["subgoals"] for r in group]))})
+                        "subgoals": float(np.mean([r["subgoals"] for r in group])),
+                        "subtasks_done": float(np.mean([r["subtasks_done"] for r in group]))})
     with h5py.File(args.dataset, "r") as f:
         n_demos = len([k for k in f["data"] if k.startswith("demo_")])
     lines = [f"{args.task}, {n_demos} demos, {args.seeds} seed(s) x {args.eval_episodes} episodes, "
-             f"goal source {args.goal_source}", "", "| setting | success | 95 % CI | sub-goals reached |",
-             "|---|---|---|---|"]
+             f"goal source {args.goal_source}", "", "| setting | success | 95 % CI | sub-goals reached | sub-tasks done (physics) |",
+             "|---|---|---|---|---|"]
     lines += [f"| {s['setting']} | {s['success']}/{s['episodes']} | {s['low']:.2f}-{s['high']:.2f} | "
-              f"{s['subgoals']:.2f} |" for s in summary]
+              f"{s['subgoals']:.2f} | {s['subtasks_done']:.2f} |" for s in summary]
     (out / "results.md").write_text("\n".join(lines) + "\n")
     result_bars(summary, out / "results.png")
     print("\n".join(lines))
