@@ -123,18 +123,18 @@ def run_episode(env, seed: int, profile: OperatorProfile, images: bool, action_n
     return Attempt(seed, True, data=data, model_file=env.sim.model.get_xml())
 
 
-_WORKER_ENV = None
+_WORKER_ENVS: dict = {}  # per process: (task, image size) -> environment, reused across attempts
 
 
 def _worker_attempt(args) -> Attempt:
     task, seed, profile, image_size, action_noise = args
-    global _WORKER_ENV
-    if _WORKER_ENV is None:
-        _WORKER_ENV = make_task(task, image_size=image_size or (320, 180), render_images=image_size is not None)
+    key = (task, image_size)
+    if key not in _WORKER_ENVS:
+        _WORKER_ENVS[key] = make_task(task, image_size=image_size or (320, 180), render_images=image_size is not None)
     try:
-        return run_episode(_WORKER_ENV, seed, profile, images=image_size is not None, action_noise=action_noise)
+        return run_episode(_WORKER_ENVS[key], seed, profile, images=image_size is not None, action_noise=action_noise)
     except Exception as exc:  # a MuJoCo error is a failed attempt, not a failed collection
-        _WORKER_ENV = None
+        _WORKER_ENVS.pop(key).close()
         return Attempt(seed, False, f"simulation error: {exc}")
 
 

@@ -222,7 +222,7 @@ def test_resume_after_a_killed_collection(tmp_path):
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["collect", "--task", "Nope", "--out", "{tmp}/x.hdf5"], "known tasks: OpenCap"),
+        (["collect", "--task", "Nope", "--out", "{tmp}/x.hdf5"], "known tasks: MoveFlask, OpenCap, WrapCandy"),
         (["collect", "--images", "12by4", "--out", "{tmp}/x.hdf5"], "bad image size"),
         (["collect", "--out", "{tmp}/exists.hdf5"], "pass --resume"),
         (["collect", "--out", "/proc/nope/x.hdf5"], "cannot write"),
@@ -306,7 +306,13 @@ def test_action_noise_executes_perturbed_commands_and_keeps_clean_labels(env):
     others = np.setdiff1d(np.arange(14), POSITION_DIMS)
     np.testing.assert_array_equal(executed[:, others], labels[:, others])
     states = attempt.data["states"]
-    env.set_state(states[0])
-    for t in range(40):  # the executed actions, not the labels, reproduce the recorded states
-        env.step(executed[t].astype(np.float64))
-    np.testing.assert_allclose(env.get_state(), states[40], atol=1e-6)
+
+    def replay(actions):
+        env.set_state(states[0])
+        for t in range(40):
+            env.step(actions[t].astype(np.float64))
+        return np.abs(env.get_state() - states[40]).max()
+
+    # the executed actions, not the labels, reproduce the recorded states (up to the controller's
+    # internal state, which set_state does not restore)
+    assert replay(executed) < 1e-3 < 5e-3 < replay(labels)

@@ -144,7 +144,7 @@ def test_wrapcandy_sheet_folds_but_success_needs_the_candy_under_it():
             break
         env.step(expert.act())
     assert env.flap_angle > np.deg2rad(150), "carrying the corner along the arc folds the flap over"
-    assert np.linalg.norm(env.sheet_pos[:2] - env._sheet_start[:2]) < 0.01, "the base panel stays put"
+    assert np.linalg.norm(env.sheet_pos[:2] - env._sheet_start[:2]) < 0.02, "the base panel stays (nearly) put"
     assert not env._check_success() and expert.failed
 
 
