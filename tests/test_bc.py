@@ -48,11 +48,17 @@ def test_bc_runs_end_to_end_for_every_scheme(data, tmp_path, goals):
 def test_bc_with_stereo_image_goals(data, tmp_path):
     out = tmp_path / "runs"
     result = bc("--goals", "oracle", "--goal-source", "demo", "--goal-images", "stereo", "--dataset", str(data),
-                "--epochs", "2", "--eval-episodes", "1", "--max-steps", "5", "--workers", "1", "--out", str(out))
+                "--epochs", "2", "--eval-episodes", "1", "--max-steps", "5", "--workers", "1", "--out", str(out),
+                "--videos", "1")
     assert result.returncode == 0, result.stderr[-2000:]
     (run,) = out.iterdir()
     log = json.loads((run / "train_log.json").read_text())
     assert log[-1]["train_nll"] < log[0]["train_nll"]
+    (gif,) = run.glob("rollout_0_*.gif")
+    from PIL import Image
+
+    with Image.open(gif) as image:
+        assert image.n_frames == 6 and image.size == (240, 135), "the reset frame and one per step"
 
 
 @pytest.mark.parametrize(
