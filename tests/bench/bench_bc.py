@@ -1,6 +1,6 @@
 """Behaviour-cloning speed: training samples/s and evaluation episodes/min.
 
-    MUJOCO_GL=egl python tests/bench/bench_bc.py [--samples 20000] [--epochs 3] [--episodes 4]
+    MUJOCO_GL=egl python tests/bench/bench_bc.py [--samples 20000] [--epochs 3] [--episodes 10]
 
 1. train/bc.py's training step (SB3 ``MultiInputActorCriticPolicy`` with the standardising
    extractor, action NLL, Adam) against a bare torch loop on the same MLP (256-256 tanh, Gaussian
@@ -75,8 +75,8 @@ def main():
     parser.add_argument("--samples", type=int, default=20000)
     parser.add_argument("--epochs", type=int, default=3)
     parser.add_argument("--batch-size", type=int, default=256)
-    parser.add_argument("--episodes", type=int, default=4)
-    parser.add_argument("--max-steps", type=int, default=100)
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--max-steps", type=int, default=300)
     args = parser.parse_args()
 
     torch.manual_seed(0)
