@@ -123,10 +123,12 @@ class DualArmTask(TwoArmEnv):
     operator = None  # the task's OperatorProfile when its demos came from a different operator
 
     def policy_keys(self) -> list[str]:
-        """The observation a policy sees, robomimic's low-dim convention: both hands' pose and
-        gripper, and the task's ``policy_object_keys``. Joint velocities and accelerations are left
-        out (noisy: a policy cloned from tens of demos overfits to them), and so are quaternions
-        of symmetric objects, whose sign flips across demos for the same physical pose."""
+        """The observation a policy sees, robomimic's low-dim convention: both hands' pose, gripper
+        and joint velocities (which way an arm is already moving: without them a cloned policy
+        stalls where demos pause for different times), and the task's ``policy_object_keys``.
+        Joint accelerations are left out (noise a policy cloned from tens of demos overfits to),
+        and so are quaternions of symmetric objects, whose sign flips across demos for the same
+        physical pose."""
         hands = [f"robot{arm}_{key}" for arm in range(2)
                  for key in ("eef_pos", "eef_quat", "gripper_qpos", "joint_vel")]
         return hands + list(self.policy_object_keys)

@@ -50,7 +50,7 @@ class Args:
     lr: float = 1e-3
     valid_fraction: float = 0.2
     eval_episodes: int = 50
-    max_steps: int = 400
+    max_steps: int = 0  # episode step limit; 0: the task's registered limit
     workers: int = 2
     binary_gripper: bool = True  # the demos' gripper commands are +-1: threshold the cloned mean at 0
     goal_images: str = "none"  # none | stereo | clip (the goal frame's image as an extra input)
@@ -256,11 +256,15 @@ def main():
     if args.goal_images != "none":
         ensure_images(path, args.image_size)
     train, valid = ensure_split(path, args.valid_fraction, args.seed)
-    run = Path(args.out) / f"{args.task}-{args.goals}-{args.goal_source}-s{args.seed}-{digest(asdict(args))}"
+    # what cannot change the results stays out of the run's name
+    params = {k: v for k, v in asdict(args).items() if k not in ("workers", "videos", "tensorboard")}
+    run = Path(args.out) / f"{args.task}-{args.goals}-{args.goal_source}-s{args.seed}-{digest(params)}"
     run.mkdir(parents=True, exist_ok=True)
 
     env_kwargs = dict(goals=args.goals, goal_source=args.goal_source, dataset=str(path), horizon=args.horizon,
-                      demos=valid if args.goal_source == "demo" else train, max_episode_steps=args.max_steps)
+                      demos=valid if args.goal_source == "demo" else train)
+    if args.max_steps:
+        env_kwargs["max_episode_steps"] = args.max_steps
     if args.goal_images != "none":
         env_kwargs.update(goal_images=args.goal_images, clip_pretrained=args.clip_pretrained)
     probe = gym.make(f"gazegoal:GazeGoal-{args.task}", **env_kwargs)
