@@ -1,8 +1,8 @@
 """WrapCandy: the right arm sets a candy on a handkerchief, the left arm folds a corner over it.
 
 The handkerchief is a jointed multi-panel sheet, not MuJoCo cloth. A 9 x 9 ``flexcomp`` grid in
-this scene ran at 2.7 steps/s against OpenCap's 39 in the same process (mujoco 3.3, 2 cores):
-at about 500 steps a demo, a 100-seed expert benchmark would take hours. The sheet is a 22 cm
+this scene ran at 2.7 steps/s against OpenCap's 39 in the same process (mujoco 3.9, 2 cores):
+at 300-450 steps a demo, a 100-seed expert benchmark would take hours. The sheet is a 22 cm
 square, 2 mm thick, in three bodies:
 
 * the base panel (a free body: the square with its top-left corner cut off), lying on a tablecloth;

@@ -82,3 +82,13 @@ def test_bc_refuses_a_dataset_of_another_task(data, tmp_path):
         f["data"].attrs["task"] = "MoveFlask"
     result = bc("--dataset", str(other), "--epochs", "1", "--eval-episodes", "0")
     assert result.returncode != 0 and "holds MoveFlask demos, not --task OpenCap" in result.stderr
+
+
+def test_bc_names_a_dataset_recorded_without_the_policy_observation(data, tmp_path):
+    old = tmp_path / "old.hdf5"
+    old.write_bytes(data.read_bytes())
+    with h5py.File(old, "a") as f:
+        del f["data/demo_0/obs/bottle_up"]
+    result = bc("--dataset", str(old), "--goals", "none", "--epochs", "1", "--eval-episodes", "0",
+                "--out", str(tmp_path / "runs"))
+    assert result.returncode != 0 and "data/demo_0 has no obs/bottle_up" in result.stderr

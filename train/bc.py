@@ -166,6 +166,10 @@ def relabel(path: Path, names: list[str], scheme: str, horizon: int, obs_space: 
     with h5py.File(path, "r") as f:
         for episode in episodes:
             group = f["data"][episode.name]
+            missing = [k for k in obs_space.spaces if f"obs/{k}" not in group]
+            if missing:
+                raise SystemExit(f"bc.py: {path} data/{episode.name} has no obs/{missing[0]} of the policy's "
+                                 f"observation; it was recorded by an older version: collect it again")
             raw = {k: np.asarray(group[f"obs/{k}"], dtype=np.float32) for k in obs_space.spaces}
             flat = np.stack([gym.spaces.flatten(obs_space, {k: v[t] for k, v in raw.items()}) for t in range(len(episode))])
             obs.append(flat)
