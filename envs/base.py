@@ -20,6 +20,7 @@ import xml.etree.ElementTree as ET
 
 import mujoco
 import numpy as np
+import robosuite.utils.transform_utils as T
 from robosuite.controllers import load_composite_controller_config
 from robosuite.environments.manipulation.two_arm_env import TwoArmEnv
 from robosuite.models.arenas import TableArena
@@ -62,8 +63,14 @@ def controller_config() -> dict:
     return config
 
 
-def _fmt(values) -> str:
-    return " ".join(f"{v:.6g}" for v in values)
+def fmt(values) -> str:
+    """Numbers as an MJCF attribute value ("0.1 0 0.8")."""
+    return " ".join(f"{v:.6g}" for v in np.ravel(values))
+
+
+def yaw_quat(yaw: float) -> np.ndarray:
+    """MuJoCo (w, x, y, z) quaternion of a turn about the vertical."""
+    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
 
 
 class DualArmTask(TwoArmEnv):
@@ -169,8 +176,8 @@ class DualArmTask(TwoArmEnv):
                     "camera",
                     name=name,
                     mode="fixed",
-                    pos=_fmt(pos),
-                    xyaxes=_fmt(look_at_xyaxes(pos, target)),
+                    pos=fmt(pos),
+                    xyaxes=fmt(look_at_xyaxes(pos, target)),
                     fovy=f"{HEAD_FOVY}",
                 )
             )
@@ -216,6 +223,16 @@ class DualArmTask(TwoArmEnv):
     # ---------------------------------------------------------------- handy state
     def body_id(self, name: str) -> int:
         return self.sim.model.body_name2id(name)
+
+    def body_pos(self, body_id: int) -> np.ndarray:
+        return np.array(self.sim.data.body_xpos[body_id])
+
+    def body_mat(self, body_id: int) -> np.ndarray:
+        return np.array(self.sim.data.body_xmat[body_id]).reshape(3, 3)
+
+    def body_quat(self, body_id: int) -> np.ndarray:
+        """(x, y, z, w), robosuite's convention for observations."""
+        return T.convert_quat(self.sim.data.body_xquat[body_id], to="xyzw")
 
     def eef_pos(self, arm: int) -> np.ndarray:
         return np.array(self.sim.data.site_xpos[self.robots[arm].eef_site_id["right"]])

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import robosuite.utils.transform_utils as T
 
-from .base import DualArmTask
+from .base import DualArmTask, fmt, yaw_quat
 from .expert import Confirm, Move, Wait, gripper_frame
 from .oracle import OperatorProfile
 
@@ -52,10 +52,6 @@ OPERATOR = OperatorProfile(
 )
 
 
-def _fmt(values) -> str:
-    return " ".join(f"{v:.5g}" for v in values)
-
-
 class MoveFlask(DualArmTask):
     """Single-arm pick and place between the slots of a rack (see the module docstring)."""
 
@@ -78,7 +74,7 @@ class MoveFlask(DualArmTask):
     def _object_xml(self):
         px, py, pz = RACK_HALF
         top = 2 * pz
-        geoms = [f'<geom name="moveflask_plate" type="box" size="{_fmt(RACK_HALF)}" pos="0 0 {pz}" '
+        geoms = [f'<geom name="moveflask_plate" type="box" size="{fmt(RACK_HALF)}" pos="0 0 {pz}" '
                  f'rgba="0.45 0.3 0.2 1" friction="1 0.005 0.0001"/>']
         walls = [((0, y), (px, WALL_HALF_THICKNESS)) for y in np.linspace(-py, py, SLOTS + 1)]
         walls += [((x, 0), (WALL_HALF_THICKNESS, py)) for x in (-px, px)]
@@ -128,14 +124,14 @@ class MoveFlask(DualArmTask):
         x = self.rng.uniform(-0.1, -0.04)
         y = self.rng.uniform(-0.03, 0.02)
         yaw = self.rng.uniform(-0.15, 0.15)
-        rack_quat = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+        rack_quat = yaw_quat(yaw)
         rack_pos = np.array([x, y, self.table_offset[2]])
         self.sim.data.set_joint_qpos("moveflask_rack_joint", np.concatenate([rack_pos, rack_quat]))
         self.start_slot = int(self.rng.integers(SLOTS))
         self.target_slot = int((self.start_slot + self.rng.integers(1, SLOTS)) % SLOTS)
         offset = np.array([0.0, (self.start_slot - (SLOTS - 1) / 2) * SLOT_PITCH, 2 * RACK_HALF[2] + 0.001])
         flask_yaw = self.rng.uniform(-np.pi, np.pi)
-        flask_quat = np.array([np.cos(flask_yaw / 2), 0.0, 0.0, np.sin(flask_yaw / 2)])
+        flask_quat = yaw_quat(flask_yaw)
         flask_pos = rack_pos + T.quat2mat(T.convert_quat(rack_quat, to="xyzw")) @ offset
         self.sim.data.set_joint_qpos("moveflask_flask_joint", np.concatenate([flask_pos, flask_quat]))
         self.sim.forward()
@@ -152,11 +148,11 @@ class MoveFlask(DualArmTask):
     # ---------------------------------------------------------------- state
     @property
     def flask_pos(self) -> np.ndarray:
-        return np.array(self.sim.data.body_xpos[self.flask_id])
+        return self.body_pos(self.flask_id)
 
     @property
     def flask_mat(self) -> np.ndarray:
-        return np.array(self.sim.data.body_xmat[self.flask_id]).reshape(3, 3)
+        return self.body_mat(self.flask_id)
 
     def slot_pos(self, k: int) -> np.ndarray:
         return np.array(self.sim.data.site_xpos[self.slot_sites[k]])
@@ -171,9 +167,9 @@ class MoveFlask(DualArmTask):
     def _object_sensors(self):
         return {
             "flask_pos": lambda: self.flask_pos,
-            "flask_quat": lambda: T.convert_quat(self.sim.data.body_xquat[self.flask_id], to="xyzw"),
+            "flask_quat": lambda: self.body_quat(self.flask_id),
             "flask_up": lambda: self.flask_mat[:, 2],
-            "rack_pos": lambda: np.array(self.sim.data.body_xpos[self.rack_id]),
+            "rack_pos": lambda: self.body_pos(self.rack_id),
             "target_pos": lambda: self.target_pos,
             "robot0_to_flask": lambda: self.sim.data.site_xpos[self.grasp_site] - self.eef_pos(0),
             "flask_to_target": lambda: self.target_pos - self.flask_pos,
@@ -192,7 +188,7 @@ class MoveFlask(DualArmTask):
     def glance_points(self):
         others = [k for k in range(SLOTS) if k not in (self.start_slot, self.target_slot)]
         points = {f"slot{k}": self.slot_pos(k) for k in others}
-        points["rack"] = np.array(self.sim.data.body_xpos[self.rack_id]) + np.array([RACK_HALF[0], 0.0, 0.0])
+        points["rack"] = self.body_pos(self.rack_id) + np.array([RACK_HALF[0], 0.0, 0.0])
         return points
 
     def flask_held(self) -> bool:

@@ -25,10 +25,9 @@ it (ends at success).
 from __future__ import annotations
 
 import numpy as np
-import robosuite.utils.transform_utils as T
 from scipy.spatial.transform import Rotation
 
-from .base import DualArmTask
+from .base import DualArmTask, yaw_quat
 from .expert import Confirm, Move, Wait, gripper_frame
 
 RELEASE_ANGLE = np.pi  # half a turn
@@ -127,7 +126,7 @@ class OpenCap(DualArmTask):
         x = self.rng.uniform(-0.12, -0.03)
         y = self.rng.uniform(0.0, 0.06)  # further right, the left forearm meets the right upper arm
         yaw = self.rng.uniform(-np.pi, np.pi)
-        quat_wxyz = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+        quat_wxyz = yaw_quat(yaw)
         bottle_pos = np.array([x, y, self.table_offset[2]])
         self.sim.data.set_joint_qpos("opencap_bottle_joint", np.concatenate([bottle_pos, quat_wxyz]))
         self.sim.data.qpos[self.hinge_qpos] = 0.0
@@ -156,19 +155,19 @@ class OpenCap(DualArmTask):
     # ---------------------------------------------------------------- state
     @property
     def bottle_pos(self) -> np.ndarray:
-        return np.array(self.sim.data.body_xpos[self.bottle_id])
+        return self.body_pos(self.bottle_id)
 
     @property
     def bottle_mat(self) -> np.ndarray:
-        return np.array(self.sim.data.body_xmat[self.bottle_id]).reshape(3, 3)
+        return self.body_mat(self.bottle_id)
 
     @property
     def cap_pos(self) -> np.ndarray:
-        return np.array(self.sim.data.body_xpos[self.cap_id])
+        return self.body_pos(self.cap_id)
 
     @property
     def neck_pos(self) -> np.ndarray:
-        return np.array(self.sim.data.body_xpos[self.thread_id])
+        return self.body_pos(self.thread_id)
 
     @property
     def cap_turn(self) -> float:
@@ -184,9 +183,9 @@ class OpenCap(DualArmTask):
     def _object_sensors(self):
         return {
             "bottle_pos": lambda: self.bottle_pos,
-            "bottle_quat": lambda: T.convert_quat(self.sim.data.body_xquat[self.bottle_id], to="xyzw"),
+            "bottle_quat": lambda: self.body_quat(self.bottle_id),
             "cap_pos": lambda: self.cap_pos,
-            "cap_quat": lambda: T.convert_quat(self.sim.data.body_xquat[self.cap_id], to="xyzw"),
+            "cap_quat": lambda: self.body_quat(self.cap_id),
             "cap_turn": lambda: np.array([self.cap_turn / RELEASE_ANGLE]),
             "bottle_up": lambda: self.bottle_mat[:, 2],
             "robot0_to_hold": lambda: self.sim.data.site_xpos[self.hold_site] - self.eef_pos(0),

@@ -23,10 +23,9 @@ candy's far side, candy still at the centre, corner released).
 from __future__ import annotations
 
 import numpy as np
-import robosuite.utils.transform_utils as T
 from scipy.spatial.transform import Rotation
 
-from .base import DualArmTask
+from .base import DualArmTask, fmt, yaw_quat
 from .expert import Confirm, Move, Wait, gripper_frame
 
 HALF = 0.11  # half the side of the square
@@ -43,13 +42,9 @@ U = np.array([1.0, 1.0, 0.0]) / np.sqrt(2)  # from the fold line towards the cor
 V = np.array([1.0, -1.0, 0.0]) / np.sqrt(2)  # along the fold line
 
 
-def _fmt(values) -> str:
-    return " ".join(f"{v:.6g}" for v in np.ravel(values))
-
-
 def _prism(points_xy: np.ndarray) -> str:
     """Vertices of a THICKNESS-thick prism under the polygon (its top face at z = 0)."""
-    return _fmt([(x, y, z) for z in (-THICKNESS, 0.0) for x, y in points_xy])
+    return fmt([(x, y, z) for z in (-THICKNESS, 0.0) for x, y in points_xy])
 
 
 class WrapCandy(DualArmTask):
@@ -79,7 +74,7 @@ class WrapCandy(DualArmTask):
         flap = np.array([FOLD * U[:2], FOLD * V[:2], -FOLD * V[:2]])
         tab_pos = (FOLD - TAB_INSET) * U
         yaw = np.arctan2(U[1], U[0])
-        tab_quat = _fmt([np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
+        tab_quat = fmt(yaw_quat(yaw))
         assets = [
             f'<mesh name="wrapcandy_base_mesh" vertex="{_prism(base)}"/>',
             f'<mesh name="wrapcandy_flap_mesh" vertex="{_prism(flap)}"/>',
@@ -92,19 +87,19 @@ class WrapCandy(DualArmTask):
                 {cloth}/>
           <geom name="wrapcandy_base_visual" type="mesh" mesh="wrapcandy_base_mesh" {VISUAL} {cloth}/>
           <site name="wrapcandy_centre" pos="0 0 0" size="0.004" rgba="0 0 0 0"/>
-          <body name="wrapcandy_flap" pos="{_fmt(fold_point)}">
-            <joint name="wrapcandy_fold" type="hinge" axis="{_fmt(V)}" limited="true" range="0 3.0"
+          <body name="wrapcandy_flap" pos="{fmt(fold_point)}">
+            <joint name="wrapcandy_fold" type="hinge" axis="{fmt(V)}" limited="true" range="0 3.0"
                    damping="0.002" frictionloss="0.001" armature="0.0005"/>
             <geom name="wrapcandy_flap" type="mesh" mesh="wrapcandy_flap_mesh" mass="0.015" friction="1.2 0.005 0.0001"
                   {cloth}/>
             <geom name="wrapcandy_flap_visual" type="mesh" mesh="wrapcandy_flap_mesh" {VISUAL} rgba="0.9 0.6 0.2 1"/>
-            <site name="wrapcandy_corner" pos="{_fmt(FOLD * U)}" size="0.004" rgba="0 0 0 0"/>
-            <body name="wrapcandy_tab" pos="{_fmt(tab_pos)}" quat="{tab_quat}">
+            <site name="wrapcandy_corner" pos="{fmt(FOLD * U)}" size="0.004" rgba="0 0 0 0"/>
+            <body name="wrapcandy_tab" pos="{fmt(tab_pos)}" quat="{tab_quat}">
               <joint name="wrapcandy_tab_hinge" type="hinge" axis="0 1 0" stiffness="0.004" damping="0.0005"
                      armature="0.0002"/>
-              <geom name="wrapcandy_tab" type="box" size="{_fmt(TAB_HALF)}" pos="0 0 {TAB_HALF[2]}" mass="0.003"
+              <geom name="wrapcandy_tab" type="box" size="{fmt(TAB_HALF)}" pos="0 0 {TAB_HALF[2]}" mass="0.003"
                     friction="1.5 0.01 0.001" condim="4" rgba="0.8 0.2 0.2 1"/>
-              <geom name="wrapcandy_tab_visual" type="box" size="{_fmt(TAB_HALF)}" pos="0 0 {TAB_HALF[2]}" {VISUAL}
+              <geom name="wrapcandy_tab_visual" type="box" size="{fmt(TAB_HALF)}" pos="0 0 {TAB_HALF[2]}" {VISUAL}
                     rgba="0.8 0.2 0.2 1"/>
               <site name="wrapcandy_grip" pos="0 0 {GRIP_HEIGHT}" size="0.004" rgba="0 0 0 0"/>
             </body>
@@ -113,9 +108,9 @@ class WrapCandy(DualArmTask):
         candy = f"""
         <body name="wrapcandy_candy" pos="0 -0.2 {0.8 + CANDY_HALF[2]}">
           <freejoint name="wrapcandy_candy_joint"/>
-          <geom name="wrapcandy_candy" type="box" size="{_fmt(CANDY_HALF)}" mass="0.01" friction="1.5 0.01 0.001"
+          <geom name="wrapcandy_candy" type="box" size="{fmt(CANDY_HALF)}" mass="0.01" friction="1.5 0.01 0.001"
                 condim="4" rgba="0.85 0.1 0.5 1"/>
-          <geom name="wrapcandy_candy_visual" type="box" size="{_fmt(CANDY_HALF)}" {VISUAL} rgba="0.85 0.1 0.5 1"/>
+          <geom name="wrapcandy_candy_visual" type="box" size="{fmt(CANDY_HALF)}" {VISUAL} rgba="0.85 0.1 0.5 1"/>
           <geom name="wrapcandy_candy_twist" type="box" size="0.004 0.009 0.009" pos="{CANDY_HALF[0] + 0.003} 0 0"
                 {VISUAL} rgba="0.95 0.9 0.95 1"/>
         </body>"""
@@ -145,7 +140,7 @@ class WrapCandy(DualArmTask):
         top = self.table_offset[2]
         sheet_yaw = self.rng.uniform(-0.3, 0.3)
         sheet = np.array([self.rng.uniform(-0.13, -0.07), self.rng.uniform(0.06, 0.09), top + THICKNESS])
-        self.sim.data.set_joint_qpos("wrapcandy_sheet_joint", np.concatenate([sheet, _yaw_quat(sheet_yaw)]))
+        self.sim.data.set_joint_qpos("wrapcandy_sheet_joint", np.concatenate([sheet, yaw_quat(sheet_yaw)]))
         self.sim.data.qpos[self.fold_qpos] = 0.0
         self.sim.data.qpos[self.tab_qpos] = 0.0
         # clear of the sheet, and left of the right upper arm, which hides the table's right edge
@@ -153,7 +148,7 @@ class WrapCandy(DualArmTask):
         candy_y = sheet[1] - self.rng.uniform(0.165, 0.185)
         candy = np.array([self.rng.uniform(-0.05, 0.02), candy_y, top + CANDY_HALF[2]])
         candy_yaw = self.rng.uniform(-0.6, 0.6)
-        self.sim.data.set_joint_qpos("wrapcandy_candy_joint", np.concatenate([candy, _yaw_quat(candy_yaw)]))
+        self.sim.data.set_joint_qpos("wrapcandy_candy_joint", np.concatenate([candy, yaw_quat(candy_yaw)]))
         self.sim.forward()
         self._sheet_start = sheet.copy()
 
@@ -163,19 +158,19 @@ class WrapCandy(DualArmTask):
     # ---------------------------------------------------------------- state
     @property
     def candy_pos(self) -> np.ndarray:
-        return np.array(self.sim.data.body_xpos[self.candy_id])
+        return self.body_pos(self.candy_id)
 
     @property
     def candy_mat(self) -> np.ndarray:
-        return np.array(self.sim.data.body_xmat[self.candy_id]).reshape(3, 3)
+        return self.body_mat(self.candy_id)
 
     @property
     def sheet_pos(self) -> np.ndarray:
-        return np.array(self.sim.data.body_xpos[self.sheet_id])
+        return self.body_pos(self.sheet_id)
 
     @property
     def sheet_mat(self) -> np.ndarray:
-        return np.array(self.sim.data.body_xmat[self.sheet_id]).reshape(3, 3)
+        return self.body_mat(self.sheet_id)
 
     @property
     def centre(self) -> np.ndarray:
@@ -199,7 +194,7 @@ class WrapCandy(DualArmTask):
     def _object_sensors(self):
         return {
             "candy_pos": lambda: self.candy_pos,
-            "candy_quat": lambda: T.convert_quat(self.sim.data.body_xquat[self.candy_id], to="xyzw"),
+            "candy_quat": lambda: self.body_quat(self.candy_id),
             # the candy is symmetric under a half turn: (cos 2yaw, sin 2yaw) is continuous where yaw is not
             "candy_yaw": lambda: np.array([np.cos(2 * self._yaw(self.candy_mat)), np.sin(2 * self._yaw(self.candy_mat))]),
             "sheet_pos": lambda: self.sheet_pos,
@@ -331,8 +326,3 @@ class WrapCandy(DualArmTask):
             Wait(int(rng.integers(3, 8))),
         ]
         return plan
-
-
-def _yaw_quat(yaw: float) -> np.ndarray:
-    """MuJoCo (w, x, y, z) quaternion of a turn about the vertical."""
-    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
