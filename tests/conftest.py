@@ -19,3 +19,24 @@ def dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("data") / "opencap.hdf5"
     summary = collect("OpenCap", demos=2, seed=3, out=out, image_size=IMAGE_SIZE)
     return out, summary
+
+
+def assert_rerendered_images_equal_live(path, copy, eye: str) -> None:
+    """Delete one eye's recorded images from a copy of ``path``, render them again from the stored
+    states, and require the very same pixels."""
+    import h5py
+    import numpy as np
+
+    from gazegoal.dataset import demo_keys
+    from gazegoal.envs.recorder import render_dataset
+
+    key = f"obs/stereo_{eye}_image"
+    copy.write_bytes(path.read_bytes())
+    with h5py.File(copy, "a") as f:
+        live = {k: np.asarray(f["data"][k][key]) for k in demo_keys(f)}
+        for k in demo_keys(f):
+            del f["data"][k][key]
+    render_dataset(copy, IMAGE_SIZE)
+    with h5py.File(copy) as f:
+        for k in demo_keys(f):
+            np.testing.assert_array_equal(np.asarray(f["data"][k][key]), live[k])

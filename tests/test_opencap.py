@@ -14,11 +14,11 @@ from gazegoal.dataset import demo_keys, load_demos
 from gazegoal.envs.expert import Confirm, Expert, Move, gripper_frame
 from gazegoal.envs.opencap import OpenCap
 from gazegoal.envs.oracle import GazeOracle, OperatorProfile
-from gazegoal.envs.recorder import collect, render_dataset
+from gazegoal.envs.recorder import collect
 from gazegoal.metrics import true_transitions
 from gazegoal.segment import GazeSegmenter
 
-from conftest import IMAGE_SIZE
+from conftest import IMAGE_SIZE, assert_rerendered_images_equal_live
 
 
 @pytest.fixture(scope="module")
@@ -152,16 +152,7 @@ def test_schema(dataset):
 
 def test_render_from_states_equals_live_images(dataset, tmp_path):
     path, _ = dataset
-    copy = tmp_path / "copy.hdf5"
-    copy.write_bytes(path.read_bytes())
-    with h5py.File(copy, "a") as f:
-        live = {k: np.asarray(f["data"][k]["obs/stereo_left_image"]) for k in demo_keys(f)}
-        for k in demo_keys(f):
-            del f["data"][k]["obs/stereo_left_image"]
-    render_dataset(copy, IMAGE_SIZE)
-    with h5py.File(copy) as f:
-        for k in demo_keys(f):
-            np.testing.assert_array_equal(np.asarray(f["data"][k]["obs/stereo_left_image"]), live[k])
+    assert_rerendered_images_equal_live(path, tmp_path / "copy.hdf5", "left")
 
 
 def test_segmentation_recovers_the_oracle_transitions(dataset):

@@ -15,10 +15,10 @@ import gazegoal  # noqa: F401  (registers the ids)
 from gazegoal.dataset import demo_keys
 from gazegoal.envs.oracle import GazeOracle, OperatorProfile
 from gazegoal.envs.recorder import TASKS as RECORDER_TASKS
-from gazegoal.envs.recorder import collect, make_task, render_dataset, run_episode
+from gazegoal.envs.recorder import collect, make_task, run_episode
 from gazegoal.metrics import true_transitions
 
-from conftest import IMAGE_SIZE
+from conftest import IMAGE_SIZE, assert_rerendered_images_equal_live
 
 TASKS = ["MoveFlask", "WrapCandy"]
 
@@ -48,16 +48,7 @@ def test_experts_succeed_with_monotone_subtasks_and_leading_gaze(recorded):
 
 def test_render_from_states_equals_live_images(recorded, tmp_path):
     _, path, _ = recorded
-    copy = tmp_path / "copy.hdf5"
-    copy.write_bytes(path.read_bytes())
-    with h5py.File(copy, "a") as f:
-        live = {k: np.asarray(f["data"][k]["obs/stereo_right_image"]) for k in demo_keys(f)}
-        for k in demo_keys(f):
-            del f["data"][k]["obs/stereo_right_image"]
-    render_dataset(copy, IMAGE_SIZE)
-    with h5py.File(copy) as f:
-        for k in demo_keys(f):
-            np.testing.assert_array_equal(np.asarray(f["data"][k]["obs/stereo_right_image"]), live[k])
+    assert_rerendered_images_equal_live(path, tmp_path / "copy.hdf5", "right")
 
 
 @pytest.mark.parametrize("task", TASKS)

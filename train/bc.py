@@ -70,7 +70,7 @@ def parse_args() -> Args:
         else:
             parser.add_argument(flag, type=type(default), default=default)
     args = Args(**vars(parser.parse_args()))
-    from gazegoal.goals import check_scheme
+    from gazegoal.goals import GOAL_IMAGES, check_scheme
 
     try:
         check_scheme(args.goals, args.horizon)
@@ -78,8 +78,8 @@ def parse_args() -> Args:
         parser.error(str(exc))
     if args.goal_source not in ("demo", "learned"):
         parser.error(f"--goal-source must be demo or learned, got {args.goal_source!r}")
-    if args.goal_images not in ("none", "stereo", "clip"):
-        parser.error(f"--goal-images must be none, stereo or clip, got {args.goal_images!r}")
+    if args.goal_images not in ("none", *GOAL_IMAGES):
+        parser.error(f"--goal-images must be none, {' or '.join(GOAL_IMAGES)}, got {args.goal_images!r}")
     if args.goal_images != "none" and (args.goal_source != "demo" or args.goals == "none"):
         parser.error("--goal-images needs --goal-source demo and a goal scheme (a learned predictor outputs "
                      "goal vectors, not frames)")
@@ -91,6 +91,11 @@ def parse_args() -> Args:
     if args.epochs < 1 or args.eval_episodes < 0 or args.workers < 1:
         parser.error("--epochs and --workers must be >= 1, --eval-episodes >= 0")
     return args
+
+
+def episode_seed(seed: int, episode: int) -> int:
+    """The reset seed of evaluation episode ``episode`` (videos show the first episodes)."""
+    return 10_000 + seed * 1000 + episode
 
 
 def digest(params: dict) -> str:
@@ -113,23 +118,25 @@ def ensure_dataset(args: Args) -> Path:
 
 
 def ensure_segmentation(path: Path) -> None:
+    from gazegoal.dataset import demo_keys
     from gazegoal.pipeline import segment_dataset
     from gazegoal.segment import SegmenterConfig
 
     config = SegmenterConfig(use_feat=False)
     with h5py.File(path, "r") as f:
-        stored = [f["data"][k]["subtask_boundaries"].attrs.get("params") for k in f["data"] if k.startswith("demo_")
-                  and "subtask_boundaries" in f["data"][k]]
+        stored = [f["data"][k]["subtask_boundaries"].attrs.get("params") for k in demo_keys(f)
+                  if "subtask_boundaries" in f["data"][k]]
     if stored and all(json.loads(s) == config.to_dict() for s in stored):
         return
     print(segment_dataset(path, config, write=True).summary())
 
 
 def ensure_images(path: Path, size: str) -> None:
+    from gazegoal.dataset import demo_keys
     from gazegoal.envs.recorder import parse_size, render_dataset
 
     with h5py.File(path, "r") as f:
-        if all("obs/stereo_left_image" in f["data"][k] for k in f["data"] if k.startswith("demo_")):
+        if all("obs/stereo_left_image" in f["data"][k] for k in demo_keys(f)):
             return
     render_dataset(path, parse_size(size))
 
@@ -199,9 +206,8 @@ def evaluate(task: str, env_kwargs: dict, act, episodes: int, workers: int, seed
     manual = gym.vector.AutoresetMode.DISABLED
     vec = (gym.vector.AsyncVectorEnv([make] * n_envs, context="forkserver", autoreset_mode=manual) if n_envs > 1
            else gym.vector.SyncVectorEnv([make], autoreset_mode=manual))
-    episode_seed = lambda i: 10_000 + seed * 1000 + i  # noqa: E731
     episode_of = list(range(n_envs))
-    obs, _ = vec.reset(seed=[episode_seed(i) for i in episode_of])
+    obs, _ = vec.reset(seed=[episode_seed(seed, i) for i in episode_of])
     results, lengths = {}, np.zeros(n_envs, dtype=int)
     bar = tqdm(total=episodes, desc="evaluate", unit="episode")
     while len(results) < episodes:
@@ -219,7 +225,7 @@ def evaluate(task: str, env_kwargs: dict, act, episodes: int, workers: int, seed
         if len(done) and len(results) < episodes:
             mask = np.zeros(n_envs, dtype=bool)
             mask[done] = True
-            obs, _ = vec.reset(seed=[episode_seed(i) for i in episode_of], options={"reset_mask": mask})
+            obs, _ = vec.reset(seed=[episode_seed(seed, i) for i in episode_of], options={"reset_mask": mask})
     bar.close()
     vec.close()
     return [results[i] for i in range(episodes)]
@@ -231,7 +237,7 @@ def save_videos(run: Path, args: Args, env_kwargs: dict, act) -> None:
 
     env = gym.make(f"gazegoal:GazeGoal-{args.task}", render_mode="rgb_array", image_size=(240, 135), **env_kwargs)
     for i in tqdm(range(args.videos), desc="videos", unit="episode"):
-        obs, _ = env.reset(seed=10_000 + args.seed * 1000 + i)
+        obs, _ = env.reset(seed=episode_seed(args.seed, i))
         frames, done = [env.render()], False
         while not done:
             obs, _, terminated, truncated, info = env.step(act({k: v[None] for k, v in obs.items()})[0])
