@@ -117,18 +117,23 @@ def ensure_dataset(args: Args) -> Path:
     return path
 
 
-def ensure_segmentation(path: Path) -> None:
+def ensure_segmentation(path: Path) -> dict:
+    """Segment the demos from gaze unless every demo already has boundaries; returns the
+    segmenter's parameters. An existing segmentation is kept whatever its parameters, so one made
+    with ``gazegoal segment --window 5`` (or without refinement) is what the policy trains on."""
     from gazegoal.dataset import demo_keys
     from gazegoal.pipeline import segment_dataset
     from gazegoal.segment import SegmenterConfig
 
-    config = SegmenterConfig(use_feat=False)
     with h5py.File(path, "r") as f:
-        stored = [f["data"][k]["subtask_boundaries"].attrs.get("params") for k in demo_keys(f)
-                  if "subtask_boundaries" in f["data"][k]]
-    if stored and all(json.loads(s) == config.to_dict() for s in stored):
-        return
+        groups = [f["data"][k] for k in demo_keys(f)]
+        stored = {g["subtask_boundaries"].attrs.get("params") for g in groups if "subtask_boundaries" in g}
+        complete = all("subtask_boundaries" in g for g in groups)
+    if complete and len(stored) == 1:
+        return json.loads(stored.pop())
+    config = SegmenterConfig(use_feat=False)
     print(segment_dataset(path, config, write=True).summary())
+    return config.to_dict()
 
 
 def ensure_images(path: Path, size: str) -> None:
@@ -252,6 +257,9 @@ def save_videos(run: Path, args: Args, env_kwargs: dict, act) -> None:
 def main():
     args = parse_args()
     torch.manual_seed(args.seed)
+    # a 256x256 MLP gains little from a second thread, and torch's spinning threads slow ~100x
+    # when the evaluation workers or another job hold the cores
+    torch.set_num_threads(1)
     np.random.seed(args.seed)
     import gazegoal  # noqa: F401  (registers GazeGoal-<Task>)
     from gazegoal.metrics import wilson
@@ -262,7 +270,7 @@ def main():
     if args.goal_images == "clip":
         from gazegoal.features import ClipFeatures  # before any EGL context (see tests/conftest.py)
     path = ensure_dataset(args)
-    ensure_segmentation(path)
+    segmentation = ensure_segmentation(path)
     if args.goal_images != "none":
         ensure_images(path, args.image_size)
     train, valid = ensure_split(path, args.valid_fraction, args.seed)
@@ -355,6 +363,7 @@ def main():
     low, high = wilson(successes, len(results))
     metrics = {
         "args": asdict(args),
+        "segmentation": segmentation,
         "episodes": len(results),
         "success_rate": successes / len(results),
         "success_ci95": [low, high],

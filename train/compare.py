@@ -1,12 +1,14 @@
 """Compare goal schemes downstream: train/bc.py for every scheme x seed on one dataset.
 
-    python train/compare.py                          # all schemes, fixed horizons 5/10/20, 3 seeds
-    python train/compare.py --seeds 1 --eval-episodes 10
+    python train/compare.py                          # OpenCap: all schemes, fixed horizons 5/10/20, 3 seeds
+    python train/compare.py --task MoveFlask --settings gaze,gaze-w5,oracle,fixedH10,none
 
 Writes ``results.csv``, ``results.md`` and ``results.png`` (success with 95 % Wilson intervals)
-into ``--out``. Also trains on the segmenter's boundaries without refinement (``gaze-norefine``),
-to show whether the segmenter's consistency matters downstream. Runs already finished (their
-``metrics.json`` exists) are not redone, so an interrupted comparison resumes.
+into ``--out``. Segmenter variants train on a copy of the dataset segmented their way:
+``gaze-norefine`` (no refinement across demos: does the segmenter's consistency matter
+downstream?) and ``gaze-w5`` (a 5-step median window, which MoveFlask's short saccades need).
+Runs already finished (their ``metrics.json`` exists) are not redone, so an interrupted
+comparison resumes.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+from bc import Args as BCArgs
 
 HERE = Path(__file__).resolve().parent
 
@@ -30,21 +33,23 @@ HERE = Path(__file__).resolve().parent
 @dataclass
 class Args:
     task: str = "OpenCap"
-    dataset: str = "data/opencap.hdf5"
-    demos: int = 20
+    dataset: str = ""  # default: data/<task>-<demos>.hdf5, collected by the first run
+    demos: int = 200
     action_noise: float = 0.1  # DART noise when bc.py collects the dataset
     settings: str = "all"  # comma-separated names from SETTINGS (spaces and '=' dropped: fixedH10)
     seeds: int = 3
-    epochs: int = 200
-    eval_episodes: int = 50
-    goal_source: str = "learned"
+    epochs: int = 100
+    eval_episodes: int = 20
+    max_steps: int = 0  # episode step limit; 0: the task's registered limit
+    goal_source: str = "demo"  # demo goals isolate the goal scheme from the sub-goal predictor
     workers: int = 2
-    out: str = "runs/compare"
+    out: str = ""  # default: runs/compare-<task>
 
 
 SETTINGS = [  # (name, bc.py flags)
     ("gaze", ["--goals", "gaze"]),
     ("gaze-norefine", ["--goals", "gaze"]),
+    ("gaze-w5", ["--goals", "gaze"]),
     ("oracle", ["--goals", "oracle"]),
     ("fixed H=5", ["--goals", "fixed", "--horizon", "5"]),
     ("fixed H=10", ["--goals", "fixed", "--horizon", "10"]),
@@ -63,6 +68,8 @@ def parse_args() -> Args:
     unknown = set(args.settings.split(",")) - set(known) - {"all"}
     if unknown:
         parser.error(f"unknown settings {sorted(unknown)}; choose from {', '.join(known)}")
+    args.dataset = args.dataset or f"data/{args.task.lower()}-{args.demos}.hdf5"
+    args.out = args.out or f"runs/compare-{args.task.lower()}"
     return args
 
 
@@ -73,22 +80,37 @@ def key(name: str) -> str:
 def bc(args: Args, dataset: Path, flags: list[str], seed: int, out: Path) -> dict:
     command = [sys.executable, str(HERE / "bc.py"), "--task", args.task, "--dataset", str(dataset),
                "--demos", str(args.demos), "--action-noise", str(args.action_noise), "--seed", str(seed), "--epochs", str(args.epochs),
-               "--eval-episodes", str(args.eval_episodes), "--goal-source", args.goal_source,
+               "--eval-episodes", str(args.eval_episodes), "--max-steps", str(args.max_steps), "--goal-source", args.goal_source,
                "--workers", str(args.workers), "--out", str(out), *flags]
     subprocess.run(command, check=True, env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
-    (run,) = [p for p in out.iterdir() if (p / "metrics.json").exists() and f"-s{seed}-" in p.name]
-    return json.loads((run / "metrics.json").read_text())
+    asked = {"dataset": str(dataset), "seed": seed, "epochs": args.epochs, "eval_episodes": args.eval_episodes,
+             "max_steps": args.max_steps,
+             "goal_source": args.goal_source, "goals": flags[1], "horizon": int(dict(zip(flags, flags[1:])).get("--horizon", BCArgs.horizon))}
+    for metrics_file in out.glob("*/metrics.json"):  # the folder may also hold runs of other configurations
+        metrics = json.loads(metrics_file.read_text())
+        if all(metrics["args"][k] == v for k, v in asked.items()):
+            return metrics
+    raise RuntimeError(f"bc.py finished but no run in {out} has the metrics of {asked}")
 
 
-def unrefined_copy(dataset: Path, out: Path) -> Path:
-    """The dataset segmented without refinement (the split and demos are the same)."""
+SEGMENTER_VARIANTS = {  # setting -> SegmenterConfig fields that differ from bc.py's position-only default
+    "gaze-norefine": {"refine": False},
+    "gaze-w5": {"window": 5},
+}
+
+
+def segmented_copy(dataset: Path, out: Path, setting: str) -> Path:
+    """The dataset segmented as ``setting`` asks (demos and train/valid split unchanged); bc.py
+    keeps a segmentation it finds."""
     from gazegoal.pipeline import segment_dataset
     from gazegoal.segment import SegmenterConfig
 
-    copy = out / "dataset-norefine.hdf5"
+    copy = out / f"dataset-{setting.removeprefix('gaze-')}.hdf5"
     if not copy.exists():
-        shutil.copy(dataset, copy)
-        segment_dataset(copy, SegmenterConfig(use_feat=False, refine=False), write=True)
+        partial = copy.with_suffix(".partial")
+        shutil.copy(dataset, partial)
+        print(segment_dataset(partial, SegmenterConfig(use_feat=False, **SEGMENTER_VARIANTS[setting]), write=True).summary())
+        partial.rename(copy)  # an interrupted segmentation leaves no half-written copy behind
     return copy
 
 
@@ -97,13 +119,16 @@ def main():
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     dataset = Path(args.dataset)
+    if not dataset.exists():  # as bc.py would collect it (seed 0), before any copy is made of it
+        from gazegoal.envs.recorder import collect
+
+        dataset.parent.mkdir(parents=True, exist_ok=True)
+        collect(args.task, demos=args.demos, seed=0, out=dataset, workers=args.workers, action_noise=args.action_noise)
     rows = []
     chosen = [(n, f) for n, f in SETTINGS if args.settings == "all" or key(n) in args.settings.split(",")]
     for name, flags in chosen:
         for seed in range(args.seeds):
-            data = dataset
-            if name == "gaze-norefine":  # after "gaze", whose run collected the dataset
-                data = unrefined_copy(dataset, out)
+            data = segmented_copy(dataset, out, name) if name in SEGMENTER_VARIANTS else dataset
             metrics = bc(args, data, flags, seed, out / key(name))
             rows.append({"setting": name, "seed": seed, "episodes": metrics["episodes"],
                          "success_rate": metrics["success_rate"], "ci_low": metrics["success_ci95"][0],

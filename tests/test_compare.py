@@ -1,0 +1,43 @@
+"""train/compare.py on a tiny configuration: segmenter variants, result files, resuming."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def compare(*flags):
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    return subprocess.run([sys.executable, str(ROOT / "train" / "compare.py"), *flags], capture_output=True,
+                          text=True, env=env, check=False)
+
+
+def test_compare_trains_each_setting_on_its_own_segmentation_and_resumes(dataset, tmp_path):
+    path, _ = dataset
+    data = tmp_path / "opencap.hdf5"
+    data.write_bytes(path.read_bytes())
+    out = tmp_path / "compare"
+    flags = ["--dataset", str(data), "--settings", "gaze,gaze-norefine,none", "--seeds", "1", "--epochs", "1",
+             "--eval-episodes", "1", "--max-steps", "5", "--workers", "1", "--out", str(out)]
+    result = compare(*flags)
+    assert result.returncode == 0, result.stderr[-2000:]
+
+    with h5py.File(out / "dataset-norefine.hdf5") as f:
+        params = json.loads(f["data/demo_0/subtask_boundaries"].attrs["params"])
+    assert params["refine"] is False
+    (unrefined,) = (out / "gaze-norefine").glob("*/metrics.json")
+    (refined,) = (out / "gaze").glob("*/metrics.json")
+    assert json.loads(unrefined.read_text())["segmentation"]["refine"] is False, "bc.py kept the copy's segmentation"
+    assert json.loads(refined.read_text())["segmentation"]["refine"] is True
+
+    table = (out / "results.md").read_text()
+    assert all(f"| {name} | " in table for name in ("gaze", "gaze-norefine", "none"))
+    assert len((out / "results.csv").read_text().splitlines()) == 4 and (out / "results.png").stat().st_size > 0
+
+    again = compare(*flags)
+    assert again.returncode == 0 and "train NLL" not in again.stdout, "finished runs are not redone"
