@@ -92,3 +92,34 @@ def test_bc_names_a_dataset_recorded_without_the_policy_observation(data, tmp_pa
     result = bc("--dataset", str(old), "--goals", "none", "--epochs", "1", "--eval-episodes", "0",
                 "--out", str(tmp_path / "runs"))
     assert result.returncode != 0 and "data/demo_0 has no obs/bottle_up" in result.stderr
+
+
+def test_opencap_failures_replays_the_runs_episodes(data, tmp_path):
+    out = tmp_path / "runs"
+    result = bc("--goals", "gaze", "--goal-source", "demo", "--dataset", str(data), "--epochs", "1",
+                "--eval-episodes", "2", "--max-steps", "8", "--workers", "1", "--out", str(out))
+    assert result.returncode == 0, result.stderr[-2000:]
+    (run,) = out.iterdir()
+    replay = subprocess.run([sys.executable, str(ROOT / "train" / "opencap_failures.py"), str(run)],
+                            capture_output=True, text=True, env={**os.environ, "MUJOCO_GL": "egl"}, check=False)
+    assert replay.returncode == 0, replay.stderr[-2000:]
+    report = json.loads((run / "failures.json").read_text())
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert [r["length"] for r in report["episodes"]] == [8, 8], "the run's episodes, to its step limit"
+    successes = sum(r["outcome"] == "success" for r in report["episodes"])
+    assert successes == round(metrics["success_rate"] * metrics["episodes"])
+    # 8 steps after a reset the right hand has not reached the bottle yet
+    assert {r["outcome"] for r in report["episodes"]} == {"no hold"}
+
+
+def test_failure_classes():
+    sys.path.insert(0, str(ROOT / "train"))
+    from opencap_failures import classify
+
+    step = {"held": True, "tilt": 0.1, "released": False, "cap_grasped": False}
+    assert classify([step], success=True) == "success"
+    assert classify([{**step, "held": False}], False) == "no hold"
+    assert classify([step, {**step, "tilt": 1.5}], False) == "bottle down"
+    assert classify([step], False) == "cap missed"
+    assert classify([step, {**step, "cap_grasped": True}], False) == "not unscrewed"
+    assert classify([{**step, "cap_grasped": True}, {**step, "released": True}], False) == "not lifted"

@@ -40,7 +40,7 @@ class Args:
     goals: str = "gaze"  # gaze | oracle | fixed | final | none
     horizon: int = 10  # sub-goal horizon of the fixed scheme
     task: str = "OpenCap"
-    dataset: str = "data/opencap.hdf5"
+    dataset: str = ""  # default: data/<task>-<demos>.hdf5
     demos: int = 20  # demos to collect when the dataset does not exist
     action_noise: float = 0.1  # DART noise of that collection (labels stay the expert's)
     goal_source: str = "learned"  # demo | learned (where sub-goals come from at test time)
@@ -70,6 +70,7 @@ def parse_args() -> Args:
         else:
             parser.add_argument(flag, type=type(default), default=default)
     args = Args(**vars(parser.parse_args()))
+    args.dataset = args.dataset or f"data/{args.task.lower()}-{args.demos}.hdf5"
     from gazegoal.goals import GOAL_IMAGES, check_scheme
 
     try:
@@ -150,6 +151,9 @@ def ensure_split(path: Path, fraction: float, seed: int) -> tuple[list[str], lis
     """robomimic's mask/train and mask/valid, made once per dataset by demo."""
     from gazegoal.dataset import demo_keys
 
+    with h5py.File(path, "r") as f:
+        if "mask/train" in f:  # read-only: other runs may be reading the dataset
+            return [k.decode() for k in f["mask/train"]], [k.decode() for k in f["mask/valid"]]
     with h5py.File(path, "a") as f:
         if "mask/train" not in f:
             keys = demo_keys(f)
@@ -200,6 +204,30 @@ def relabel(path: Path, names: list[str], scheme: str, horizon: int, obs_space: 
     if images:
         inputs["desired_goal_image"] = cat(images)
     return inputs, cat(actions)
+
+
+def eval_env_kwargs(args: Args, train: list[str], valid: list[str]) -> dict:
+    """``gym.make`` keywords of the evaluation env: goals of held-out demos, or a predictor fitted
+    on the training demos."""
+    kwargs = dict(goals=args.goals, goal_source=args.goal_source, dataset=args.dataset, horizon=args.horizon,
+                  demos=valid if args.goal_source == "demo" else train)
+    if args.max_steps:
+        kwargs["max_episode_steps"] = args.max_steps
+    if args.goal_images != "none":
+        kwargs.update(goal_images=args.goal_images, clip_pretrained=args.clip_pretrained)
+    return kwargs
+
+
+def actor(policy, gripper_dims: list[int], binary_gripper: bool):
+    """Batched observations -> the policy's mean actions, grippers thresholded at 0 if asked."""
+    def act(obs):
+        with torch.no_grad():
+            action, _ = policy.predict(obs, deterministic=True)
+        if binary_gripper:
+            action[..., gripper_dims] = np.where(action[..., gripper_dims] > 0, 1.0, -1.0)
+        return action
+
+    return act
 
 
 def evaluate(task: str, env_kwargs: dict, act, episodes: int, workers: int, seed: int = 0) -> list[dict]:
@@ -279,12 +307,7 @@ def main():
     run = Path(args.out) / f"{args.task}-{args.goals}-{args.goal_source}-s{args.seed}-{digest(params)}"
     run.mkdir(parents=True, exist_ok=True)
 
-    env_kwargs = dict(goals=args.goals, goal_source=args.goal_source, dataset=str(path), horizon=args.horizon,
-                      demos=valid if args.goal_source == "demo" else train)
-    if args.max_steps:
-        env_kwargs["max_episode_steps"] = args.max_steps
-    if args.goal_images != "none":
-        env_kwargs.update(goal_images=args.goal_images, clip_pretrained=args.clip_pretrained)
+    env_kwargs = eval_env_kwargs(args, train, valid)
     probe = gym.make(f"gazegoal:GazeGoal-{args.task}", **env_kwargs)
     inner_space = probe.unwrapped.observation_space
     goal_space = probe.get_wrapper_attr("space")
@@ -345,13 +368,7 @@ def main():
     probe.close()
 
     # ---- evaluation: rollouts in simulation on unseen initial states
-    def act(obs):
-        with torch.no_grad():
-            action, _ = policy.predict(obs, deterministic=True)
-        if args.binary_gripper:
-            action[..., gripper_dims] = np.where(action[..., gripper_dims] > 0, 1.0, -1.0)
-        return action
-
+    act = actor(policy, gripper_dims, args.binary_gripper)
     metrics_file = run / "metrics.json"
     if args.videos and not list(run.glob("rollout_*.gif")):
         save_videos(run, args, env_kwargs, act)

@@ -1,0 +1,101 @@
+"""Where do a bc.py policy's OpenCap rollouts fail? Replays a run's evaluation episodes and sorts each.
+
+    python train/opencap_failures.py runs/compare-opencap/gaze/OpenCap-gaze-demo-s0-<hash>
+
+The episodes are the run's own (same seeds, same held-out demos, same thresholded gripper), so the
+successes match its ``metrics.json``. Each failure gets the first of these that applies:
+
+* ``no hold``: the right hand never held the bottle;
+* ``bottle down``: the bottle fell (tilt past 60 deg) before the cap was released, which is what
+  a left hand closing beside the cap does to it;
+* ``cap missed``: the left hand closed but never held the cap;
+* ``not unscrewed``: the cap was held but its thread never reached the end of its half turn;
+* ``not lifted``: the cap came free but was not lifted 5 cm with the bottle upright in place.
+
+For every episode it also records where the left hand first closed: its horizontal distance
+from the cap's centre (a grasp the expert makes within a few millimetres). Writes
+``failures.json`` into the run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3.common.policies import MultiInputActorCriticPolicy
+from tqdm import tqdm
+
+from bc import Args, actor, ensure_split, episode_seed, eval_env_kwargs
+
+FALLEN = np.deg2rad(60)
+LEFT_GRIPPER = 13
+
+
+def classify(trace: list[dict], success: bool) -> str:
+    if success:
+        return "success"
+    if not any(t["held"] for t in trace):
+        return "no hold"
+    if any(t["tilt"] > FALLEN and not t["released"] for t in trace):
+        return "bottle down"
+    if not any(t["cap_grasped"] for t in trace):
+        return "cap missed"
+    if not trace[-1]["released"]:
+        return "not unscrewed"
+    return "not lifted"
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("run", type=Path, help="a bc.py run folder (policy.zip and metrics.json)")
+    parser.add_argument("--episodes", type=int, default=0, help="how many of its episodes (0: all it evaluated)")
+    run = parser.parse_args().run
+    if not (run / "metrics.json").exists() or not (run / "policy.zip").exists():
+        parser.error(f"{run} is not a finished bc.py run (needs policy.zip and metrics.json)")
+    metrics = json.loads((run / "metrics.json").read_text())
+    args = Args(**metrics["args"])
+    if args.task != "OpenCap":
+        parser.error(f"{run} is a {args.task} run; this script reads OpenCap's bottle and cap")
+    torch.set_num_threads(1)
+    episodes = parser.parse_args().episodes or metrics["episodes"]
+
+    policy = MultiInputActorCriticPolicy.load(run / "policy.zip")
+    train, valid = ensure_split(Path(args.dataset), args.valid_fraction, args.seed)
+    env = gym.make("gazegoal:GazeGoal-OpenCap", **eval_env_kwargs(args, train, valid))
+    task = env.unwrapped.task
+    act = actor(policy, list(env.unwrapped.gripper_dims), args.binary_gripper)
+    rows = []
+    for i in tqdm(range(episodes), desc="replay", unit="episode"):
+        obs, _ = env.reset(seed=episode_seed(args.seed, i))
+        trace, done, close = [], False, None
+        while not done:
+            action = act({k: v[None] for k, v in obs.items()})[0]
+            if close is None and action[LEFT_GRIPPER] > 0 and task.bottle_held():
+                close = float(np.linalg.norm((task.cap_pos - task.eef_pos(1))[:2]))
+            obs, _, terminated, truncated, info = env.step(action)
+            trace.append({"held": task.bottle_held(), "tilt": task.bottle_tilt(), "released": task.released,
+                          "cap_grasped": task.cap_grasped()})
+            done = terminated or truncated
+        rows.append({"episode": i, "outcome": classify(trace, bool(info["success"])), "length": len(trace),
+                     "left_close_offset_cm": None if close is None else round(100 * close, 2)})
+    env.close()
+
+    outcomes = {}
+    for row in rows:
+        outcomes[row["outcome"]] = outcomes.get(row["outcome"], 0) + 1
+    offsets = {o: [r["left_close_offset_cm"] for r in rows if r["outcome"] == o and r["left_close_offset_cm"] is not None]
+               for o in outcomes}
+    summary = {o: {"episodes": n, "median_left_close_offset_cm": float(np.median(offsets[o])) if offsets[o] else None}
+               for o, n in sorted(outcomes.items(), key=lambda item: -item[1])}
+    (run / "failures.json").write_text(json.dumps({"summary": summary, "episodes": rows}, indent=1))
+    for outcome, entry in summary.items():
+        print(f"{outcome:>14}: {entry['episodes']:3d}  left hand closed {entry['median_left_close_offset_cm']} cm "
+              f"from the cap (median)")
+
+
+if __name__ == "__main__":
+    main()
