@@ -304,6 +304,8 @@ def main():
     train, valid = ensure_split(path, args.valid_fraction, args.seed)
     # what cannot change the results stays out of the run's name
     params = {k: v for k, v in asdict(args).items() if k not in ("workers", "videos", "tensorboard")}
+    if args.goals == "gaze":  # a dataset segmented again (other parameters) trains a new policy
+        params["segmentation"] = segmentation
     run = Path(args.out) / f"{args.task}-{args.goals}-{args.goal_source}-s{args.seed}-{digest(params)}"
     run.mkdir(parents=True, exist_ok=True)
 

@@ -89,7 +89,7 @@ def main():
         outcomes[row["outcome"]] = outcomes.get(row["outcome"], 0) + 1
     offsets = {o: [r["left_close_offset_cm"] for r in rows if r["outcome"] == o and r["left_close_offset_cm"] is not None]
                for o in outcomes}
-    summary = {o: {"episodes": n, "median_left_close_offset_cm": float(np.median(offsets[o])) if offsets[o] else None}
+    summary = {o: {"episodes": n, "median_left_close_offset_cm": round(float(np.median(offsets[o])), 1) if offsets[o] else None}
                for o, n in sorted(outcomes.items(), key=lambda item: -item[1])}
     (run / "failures.json").write_text(json.dumps({"summary": summary, "episodes": rows}, indent=1))
     for outcome, entry in summary.items():
