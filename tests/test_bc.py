@@ -123,3 +123,20 @@ def test_failure_classes():
     assert classify([step], False) == "cap missed"
     assert classify([step, {**step, "cap_grasped": True}], False) == "not unscrewed"
     assert classify([{**step, "cap_grasped": True}, {**step, "released": True}], False) == "not lifted"
+
+
+def test_bc_retrains_when_the_dataset_is_segmented_again(data, tmp_path):
+    from gazegoal.pipeline import segment_dataset
+    from gazegoal.segment import SegmenterConfig
+
+    copy = tmp_path / "opencap.hdf5"
+    copy.write_bytes(data.read_bytes())
+    out = tmp_path / "runs"
+    flags = ["--goals", "gaze", "--goal-source", "demo", "--dataset", str(copy), "--epochs", "1",
+             "--eval-episodes", "1", "--max-steps", "3", "--workers", "1", "--out", str(out)]
+    assert bc(*flags).returncode == 0
+    segment_dataset(copy, SegmenterConfig(use_feat=False, window=5), write=True)
+    again = bc(*flags)
+    assert again.returncode == 0 and "train NLL" in again.stdout, "the new segmentation is trained on"
+    windows = sorted(json.loads(m.read_text())["segmentation"]["window"] for m in out.glob("*/metrics.json"))
+    assert windows == [5, 20]
