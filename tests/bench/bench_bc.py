@@ -1,10 +1,11 @@
 """Behaviour-cloning speed: training samples/s and evaluation episodes/min.
 
-    MUJOCO_GL=egl python tests/bench/bench_bc.py [--samples 20000] [--epochs 3] [--episodes 10]
+    MUJOCO_GL=egl python tests/bench/bench_bc.py [--samples 20000] [--epochs 3] [--episodes 10 (0: training only)]
 
 1. train/bc.py's training step (SB3 ``MultiInputActorCriticPolicy`` with the standardising
    extractor, action NLL, Adam) against a bare torch loop on the same MLP (256-256 tanh, Gaussian
-   with a learned state-independent std) on the same tensors, in this process;
+   with a learned state-independent std) on the same tensors, in this process, with 2 torch
+   threads and with 1 (what bc.py uses);
 2. evaluation episodes/min through train/bc.py's ``evaluate`` (vector env of registered ids,
    goals none, random-weight policy) with 1 and 2 workers.
 """
@@ -84,10 +85,14 @@ def main():
          "desired_goal": torch.randn(args.samples, GOAL)}
     y = torch.rand(args.samples, ACT) * 2 - 1
     bare_rate(x, y, 1, args.batch_size)  # warm-up
-    bare = bare_rate(x, y, args.epochs, args.batch_size)
-    ours = sb3_rate(x, y, args.epochs, args.batch_size)
-    print(f"training: bare torch {bare:.0f} samples/s, bc.py's SB3 policy {ours:.0f} samples/s, "
-          f"ratio {ours / bare:.2f}")
+    for threads in (2, 1):  # bc.py trains on one thread; 2 shows what that costs on an idle machine
+        torch.set_num_threads(threads)
+        bare = bare_rate(x, y, args.epochs, args.batch_size)
+        ours = sb3_rate(x, y, args.epochs, args.batch_size)
+        print(f"training, {threads} torch thread(s): bare torch {bare:.0f} samples/s, bc.py's SB3 policy "
+              f"{ours:.0f} samples/s, ratio {ours / bare:.2f}")
+    if args.episodes == 0:
+        return
 
     probe = gym.make("gazegoal:GazeGoal-OpenCap")
     policy = MultiInputActorCriticPolicy(probe.observation_space, probe.action_space, lambda _: 1e-3,
