@@ -152,15 +152,18 @@ def write_results(rows: list[dict], out: Path, args: Args) -> None:
         episodes = sum(r["episodes"] for r in group)
         successes = int(round(sum(r["success_rate"] * r["episodes"] for r in group)))
         low, high = wilson(successes, episodes)
+        per_seed = "/".join(str(int(round(r["success_rate"] * r["episodes"]))) for r in group)
         summary.append({"setting": setting, "success": successes, "episodes": episodes, "low": low, "high": high,
+                        "per_seed": per_seed,
                         "subgoals": float(np.mean([r["subgoals"] for r in group])),
                         "subtasks_done": float(np.mean([r["subtasks_done"] for r in group]))})
     with h5py.File(args.dataset, "r") as f:
         n_demos = len([k for k in f["data"] if k.startswith("demo_")])
     lines = [f"{args.task}, {n_demos} demos, {args.seeds} seed(s) x {args.eval_episodes} episodes, "
-             f"goal source {args.goal_source}", "", "| setting | success | 95 % CI | sub-goals reached | sub-tasks done (physics) |",
-             "|---|---|---|---|---|"]
-    lines += [f"| {s['setting']} | {s['success']}/{s['episodes']} | {s['low']:.2f}-{s['high']:.2f} | "
+             f"goal source {args.goal_source}", "",
+             "| setting | success | 95 % CI | per seed | sub-goals reached | sub-tasks done (physics) |",
+             "|---|---|---|---|---|---|"]
+    lines += [f"| {s['setting']} | {s['success']}/{s['episodes']} | {s['low']:.2f}-{s['high']:.2f} | {s['per_seed']} | "
               f"{s['subgoals']:.2f} | {s['subtasks_done']:.2f} |" for s in summary]
     (out / "results.md").write_text("\n".join(lines) + "\n")
     result_bars(summary, out / "results.png")
