@@ -107,7 +107,7 @@ def test_opencap_failures_replays_the_runs_episodes(data, tmp_path):
     metrics = json.loads((run / "metrics.json").read_text())
     assert [r["length"] for r in report["episodes"]] == [8, 8], "the run's episodes, to its step limit"
     successes = sum(r["outcome"] == "success" for r in report["episodes"])
-    assert successes == round(metrics["success_rate"] * metrics["episodes"])
+    assert successes == round(metrics["success_rate"] * metrics["episodes"]) == 0
     # 8 steps after a reset the right hand has not reached the bottle yet
     assert {r["outcome"] for r in report["episodes"]} == {"no hold"}
 
