@@ -83,9 +83,9 @@ def bc(args: Args, dataset: Path, flags: list[str], seed: int, out: Path) -> dic
                "--eval-episodes", str(args.eval_episodes), "--max-steps", str(args.max_steps), "--goal-source", args.goal_source,
                "--workers", str(args.workers), "--out", str(out), *flags]
     subprocess.run(command, check=True, env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
+    horizon = int(dict(zip(flags, flags[1:])).get("--horizon", BCArgs.horizon))
     asked = {"dataset": str(dataset), "seed": seed, "epochs": args.epochs, "eval_episodes": args.eval_episodes,
-             "max_steps": args.max_steps,
-             "goal_source": args.goal_source, "goals": flags[1], "horizon": int(dict(zip(flags, flags[1:])).get("--horizon", BCArgs.horizon))}
+             "max_steps": args.max_steps, "goal_source": args.goal_source, "goals": flags[1], "horizon": horizon}
     for metrics_file in out.glob("*/metrics.json"):  # the folder may also hold runs of other configurations
         metrics = json.loads(metrics_file.read_text())
         if all(metrics["args"][k] == v for k, v in asked.items()):
