@@ -55,7 +55,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("run", type=Path, help="a bc.py run folder (policy.zip and metrics.json)")
     parser.add_argument("--episodes", type=int, default=0, help="how many of its episodes (0: all it evaluated)")
-    run = parser.parse_args().run
+    options = parser.parse_args()
+    run = options.run
     if not (run / "metrics.json").exists() or not (run / "policy.zip").exists():
         parser.error(f"{run} is not a finished bc.py run (needs policy.zip and metrics.json)")
     metrics = json.loads((run / "metrics.json").read_text())
@@ -63,7 +64,7 @@ def main():
     if args.task != "OpenCap":
         parser.error(f"{run} is a {args.task} run; this script reads OpenCap's bottle and cap")
     torch.set_num_threads(1)
-    episodes = parser.parse_args().episodes or metrics["episodes"]
+    episodes = options.episodes or metrics["episodes"]
 
     policy = MultiInputActorCriticPolicy.load(run / "policy.zip")
     train, valid = ensure_split(Path(args.dataset), args.valid_fraction, args.seed)
