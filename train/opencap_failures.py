@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections import Counter
 from pathlib import Path
 
 import gymnasium as gym
@@ -34,7 +35,6 @@ from tqdm import tqdm
 from bc import Args, actor, ensure_split, episode_seed, eval_env_kwargs
 
 FALLEN = np.deg2rad(60)
-LEFT_GRIPPER = 13
 
 
 def classify(trace: list[dict], success: bool) -> str:
@@ -70,14 +70,16 @@ def main():
     train, valid = ensure_split(Path(args.dataset), args.valid_fraction, args.seed)
     env = gym.make("gazegoal:GazeGoal-OpenCap", **eval_env_kwargs(args, train, valid))
     task = env.unwrapped.task
-    act = actor(policy, list(env.unwrapped.gripper_dims), args.binary_gripper)
+    gripper_dims = list(env.unwrapped.gripper_dims)
+    left_gripper = gripper_dims[1]
+    act = actor(policy, gripper_dims, args.binary_gripper)
     rows = []
     for i in tqdm(range(episodes), desc="replay", unit="episode"):
         obs, _ = env.reset(seed=episode_seed(args.seed, i))
         trace, done, close = [], False, None
         while not done:
             action = act({k: v[None] for k, v in obs.items()})[0]
-            if close is None and action[LEFT_GRIPPER] > 0 and task.bottle_held():
+            if close is None and action[left_gripper] > 0 and task.bottle_held():
                 close = float(np.linalg.norm((task.cap_pos - task.eef_pos(1))[:2]))
             obs, _, terminated, truncated, info = env.step(action)
             trace.append({"held": task.bottle_held(), "tilt": task.bottle_tilt(), "released": task.released,
@@ -87,13 +89,11 @@ def main():
                      "left_close_offset_cm": None if close is None else round(100 * close, 2)})
     env.close()
 
-    outcomes = {}
-    for row in rows:
-        outcomes[row["outcome"]] = outcomes.get(row["outcome"], 0) + 1
+    outcomes = Counter(row["outcome"] for row in rows)
     offsets = {o: [r["left_close_offset_cm"] for r in rows if r["outcome"] == o and r["left_close_offset_cm"] is not None]
                for o in outcomes}
     summary = {o: {"episodes": n, "median_left_close_offset_cm": round(float(np.median(offsets[o])), 1) if offsets[o] else None}
-               for o, n in sorted(outcomes.items(), key=lambda item: -item[1])}
+               for o, n in outcomes.most_common()}
     (run / "failures.json").write_text(json.dumps({"summary": summary, "episodes": rows}, indent=1))
     for outcome, entry in summary.items():
         print(f"{outcome:>14}: {entry['episodes']:3d}  left hand closed {entry['median_left_close_offset_cm']} cm "
