@@ -1,15 +1,17 @@
 """The gymnasium ids: a task composed with gazegoal's SubgoalWrapper.
 
 ``gym.make("GazeGoal-OpenCap", goals="gaze", goal_source="demo", dataset="opencap.hdf5")``
-builds :class:`~envs.gym_env.TaskEnv` and wraps it. Without a dataset (or with ``goals="none"``)
-there is no goal source: ``desired_goal`` is zeros and the reward is the task's success.
+builds :class:`~envs.gym_env.TaskEnv` and wraps it. With ``goals="none"`` there is no goal
+source: ``desired_goal`` is zeros and the reward is the task's success; given a dataset and
+``goal_source="demo"``, episodes still start from its demos' initial states (the held-out
+placements the goal-conditioned schemes are evaluated on).
 """
 
 from __future__ import annotations
 
 from gazegoal.dataset import attach_goal_images, load_episodes
 from gazegoal.goals import GoalSpace, check_scheme
-from gazegoal.wrappers import DemoGoals, LearnedGoals, SubgoalWrapper
+from gazegoal.wrappers import DemoGoals, DemoStarts, LearnedGoals, SubgoalWrapper
 
 from .gym_env import TaskEnv
 
@@ -47,7 +49,10 @@ def make_env(
     base = TaskEnv(task, image_size=image_size, render_mode=render_mode)
     space = GoalSpace.from_spec(base.goal_spec)
     source = None
-    if goals != "none":
+    if goals == "none" and dataset is not None and goal_source == "demo":
+        episodes, _ = load_episodes(dataset, space, "final", task=task, names=demos)
+        base = DemoStarts(base, [episode.initial_state for episode in episodes])
+    elif goals != "none":
         if dataset is None:
             raise ValueError(f"goals={goals!r} needs a dataset of {task} demos (dataset=PATH)")
         episodes, _ = load_episodes(dataset, space, goals, task=task, names=demos)

@@ -15,6 +15,9 @@ pluggable goal source:
 * :class:`LearnedGoals`: a ridge-regression sub-goal predictor fitted on training demos (inputs:
   the achieved goal where a sub-task starts and the sub-task index; output: its sub-goal), with no
   demo needed at test time.
+
+:class:`DemoStarts` gives a policy without goals the same held-out initial states as
+:class:`DemoGoals`, so every scheme is evaluated on the same placements.
 """
 
 from __future__ import annotations
@@ -54,6 +57,21 @@ class GoalSource:
         return self.goal(achieved)
 
 
+class DemoOrder:
+    """Which demo an episode starts from: demo ``seed % n`` when seeded (reproducible resets), else
+    the next one in turn."""
+
+    def __init__(self, n: int):
+        self.n, self._next = n, 0
+
+    def pick(self, seed: int | None = None) -> int:
+        if seed is not None:
+            self._next = seed
+        index = self._next % self.n
+        self._next += 1
+        return index
+
+
 class DemoGoals(GoalSource):
     """Sub-goals of held-out demos, one demo per episode in turn."""
 
@@ -62,7 +80,7 @@ class DemoGoals(GoalSource):
         if not episodes:
             raise ValueError("DemoGoals needs at least one demo")
         self.episodes, self.scheme, self.horizon, self.slack = episodes, scheme, horizon, slack
-        self._next = 0
+        self.order = DemoOrder(len(episodes))
         with_images = [e.images is not None for e in episodes]
         if any(with_images) and not all(with_images):
             raise ValueError("DemoGoals: either every episode has image goals or none has")
@@ -74,10 +92,7 @@ class DemoGoals(GoalSource):
     def start(self, seed: int | None = None) -> dict:
         """The demo ``seed % len(episodes)`` when seeded (reproducible resets), else the next one."""
         super().start()
-        if seed is not None:
-            self._next = seed
-        episode = self.episodes[self._next % len(self.episodes)]
-        self._next += 1
+        episode = self.episodes[self.order.pick(seed)]
         ends = segment_ends(self.scheme, len(episode), episode.boundaries, self.horizon)
         self.targets = episode.goals[ends]
         starts = np.concatenate([[0], ends[:-1] + 1])
@@ -220,3 +235,28 @@ class SubgoalWrapper(gym.Wrapper):
                 self._desired = self.source.advance(achieved)
         info.update(subtask=self.source.index if self.source else 0, subgoals_reached=self._reached)
         return self._wrap(obs, achieved), reward, terminated, truncated, info
+
+
+class DemoStarts(gym.Wrapper):
+    """Start every episode from a demo's recorded initial simulator state.
+
+    The held-out placements of :class:`DemoGoals` for an env without a goal source, so a policy
+    without goals is evaluated on the same initial states as the goal-conditioned ones.
+
+    Example::
+
+        >>> held_out, _ = load_episodes("opencap.hdf5", space, "final", names=["demo_3", "demo_7"])
+        >>> env = SubgoalWrapper(DemoStarts(TaskEnv("OpenCap"), [e.initial_state for e in held_out]), space)
+        >>> obs, info = env.reset(seed=1)               # demo_7's initial state, zero desired goal
+    """
+
+    def __init__(self, env: gym.Env, states: list[np.ndarray]):
+        super().__init__(env)
+        if not states:
+            raise ValueError("DemoStarts needs at least one initial state")
+        self.states = states
+        self.order = DemoOrder(len(states))
+
+    def reset(self, *, seed=None, options=None):
+        options = {"state": self.states[self.order.pick(seed)], **(options or {})}
+        return self.env.reset(seed=seed, options=options)

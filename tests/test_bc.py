@@ -30,7 +30,7 @@ def data(dataset, tmp_path_factory):
 def test_bc_runs_end_to_end_for_every_scheme(data, tmp_path, goals):
     out = tmp_path / "runs"
     flags = ["--goals", goals, "--dataset", str(data), "--epochs", "2", "--eval-episodes", "2", "--max-steps", "15",
-             "--workers", "1", "--out", str(out), "--goal-source", "demo" if goals == "gaze" else "learned"]
+             "--workers", "1", "--out", str(out), "--goal-source", "demo" if goals in ("gaze", "none") else "learned"]
     result = bc(*flags)
     assert result.returncode == 0, result.stderr[-2000:]
     (run,) = out.iterdir()
@@ -68,6 +68,7 @@ def test_bc_with_stereo_image_goals(data, tmp_path):
         (["--goals", "fixed", "--horizon", "0"], "horizon >= 1"),
         (["--goal-source", "oracle"], "--goal-source must be demo or learned"),
         (["--goal-images", "stereo"], "--goal-images needs --goal-source demo"),
+        (["--goal-slack", "-1"], "--goal-slack >= 0"),
     ],
 )
 def test_bc_bad_flags(flags, message):

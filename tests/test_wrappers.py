@@ -79,6 +79,23 @@ def test_replaying_a_demo_reaches_every_subgoal(segmented):
     assert info["progress"] == 2, "both ground-truth sub-tasks are physically done"
 
 
+def test_no_goals_start_from_the_held_out_demos(segmented):
+    env = gym.make("GazeGoal-OpenCap", goals="none", goal_source="demo", dataset=str(segmented),
+                   demos=["demo_0", "demo_1"])
+    with h5py.File(segmented) as f:
+        firsts = [np.asarray(f[f"data/demo_{i}/obs/robot0_eef_pos"][0]) for i in (0, 1)]
+        bottles = [np.asarray(f[f"data/demo_{i}/obs/bottle_pos"][0]) for i in (0, 1)]
+    assert np.linalg.norm(bottles[0] - bottles[1]) > 1e-3, "the two demos start from different placements"
+    for seed in (1, 0, 3):
+        obs, _ = env.reset(seed=seed)
+        np.testing.assert_allclose(obs["achieved_goal"][:3], firsts[seed % 2], atol=1e-3)
+        np.testing.assert_allclose(env.unwrapped._observe()["bottle_pos"], bottles[seed % 2], atol=1e-3)
+        np.testing.assert_array_equal(obs["desired_goal"], 0.0)
+    fresh = gym.make("GazeGoal-OpenCap", goals="none")
+    obs, _ = fresh.reset(seed=1)
+    assert np.linalg.norm(fresh.unwrapped._observe()["bottle_pos"] - bottles[1]) > 1e-3
+
+
 @pytest.mark.parametrize("goals, source", [("none", "demo"), ("gaze", "demo"), ("fixed", "learned")])
 def test_env_checkers(segmented, goals, source):
     from gymnasium.utils.env_checker import check_env

@@ -13,8 +13,10 @@ Stages, each skipped when its output exists and matches its parameters:
    the epoch with the best validation loss (the policy can be fine-tuned with PPO/SAC, or
    SAC + HER on the wrapper's ``compute_reward``);
 5. evaluate by rollouts through ``gym.make("GazeGoal-<Task>")`` on initial states the policy never
-   saw (held-out demos for ``--goal-source demo``, fresh seeds for ``learned``), in a vector env
-   with one seed per episode; optionally save GIFs of the first ``--videos`` episodes.
+   saw (held-out demos for ``--goal-source demo``, with or without goals; fresh seeds for
+   ``learned``), in a vector env with one seed per episode; optionally save GIFs of the first
+   ``--videos`` episodes. A sub-goal not reached within its demo segment's length plus
+   ``--goal-slack`` steps is passed over (the fixed scheme moves on every H steps).
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ class Args:
     demos: int = 20  # demos to collect when the dataset does not exist
     action_noise: float = 0.1  # DART noise of that collection (labels stay the expert's)
     goal_source: str = "learned"  # demo | learned (where sub-goals come from at test time)
+    goal_slack: int = 10  # steps a rollout may spend past a sub-goal's segment length before the next
     seed: int = 0
     epochs: int = 200
     batch_size: int = 256
@@ -89,8 +92,8 @@ def parse_args() -> Args:
             import tensorboard  # noqa: F401
         except ImportError:
             parser.error("--tensorboard needs the tensorboard package: pip install -e '.[tb]'")
-    if args.epochs < 1 or args.eval_episodes < 0 or args.workers < 1:
-        parser.error("--epochs and --workers must be >= 1, --eval-episodes >= 0")
+    if args.epochs < 1 or args.eval_episodes < 0 or args.workers < 1 or args.goal_slack < 0:
+        parser.error("--epochs and --workers must be >= 1, --eval-episodes and --goal-slack >= 0")
     return args
 
 
@@ -210,7 +213,7 @@ def eval_env_kwargs(args: Args, train: list[str], valid: list[str]) -> dict:
     """``gym.make`` keywords of the evaluation env: goals of held-out demos, or a predictor fitted
     on the training demos."""
     kwargs = dict(goals=args.goals, goal_source=args.goal_source, dataset=args.dataset, horizon=args.horizon,
-                  demos=valid if args.goal_source == "demo" else train)
+                  demos=valid if args.goal_source == "demo" else train, slack=args.goal_slack)
     if args.max_steps:
         kwargs["max_episode_steps"] = args.max_steps
     if args.goal_images != "none":

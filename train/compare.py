@@ -42,6 +42,7 @@ class Args:
     eval_episodes: int = 20
     max_steps: int = 0  # episode step limit; 0: the task's registered limit
     goal_source: str = "demo"  # demo goals isolate the goal scheme from the sub-goal predictor
+    goal_slack: int = BCArgs.goal_slack  # steps past a sub-goal's segment length before the next
     workers: int = 2
     out: str = ""  # default: runs/compare-<task>
 
@@ -81,11 +82,11 @@ def bc(args: Args, dataset: Path, flags: list[str], seed: int, out: Path) -> dic
     command = [sys.executable, str(HERE / "bc.py"), "--task", args.task, "--dataset", str(dataset),
                "--demos", str(args.demos), "--action-noise", str(args.action_noise), "--seed", str(seed), "--epochs", str(args.epochs),
                "--eval-episodes", str(args.eval_episodes), "--max-steps", str(args.max_steps), "--goal-source", args.goal_source,
-               "--workers", str(args.workers), "--out", str(out), *flags]
+               "--goal-slack", str(args.goal_slack), "--workers", str(args.workers), "--out", str(out), *flags]
     subprocess.run(command, check=True, env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
     horizon = int(dict(zip(flags, flags[1:])).get("--horizon", BCArgs.horizon))
     asked = {"dataset": str(dataset), "seed": seed, "epochs": args.epochs, "eval_episodes": args.eval_episodes,
-             "max_steps": args.max_steps, "goal_source": args.goal_source, "goals": flags[1], "horizon": horizon}
+             "max_steps": args.max_steps, "goal_source": args.goal_source, "goal_slack": args.goal_slack, "goals": flags[1], "horizon": horizon}
     for metrics_file in out.glob("*/metrics.json"):  # the folder may also hold runs of other configurations
         metrics = json.loads(metrics_file.read_text())
         if all(metrics["args"][k] == v for k, v in asked.items()):
@@ -160,7 +161,7 @@ def write_results(rows: list[dict], out: Path, args: Args) -> None:
     with h5py.File(args.dataset, "r") as f:
         n_demos = len([k for k in f["data"] if k.startswith("demo_")])
     lines = [f"{args.task}, {n_demos} demos, {args.seeds} seed(s) x {args.eval_episodes} episodes, "
-             f"goal source {args.goal_source}", "",
+             f"goal source {args.goal_source}, goal slack {args.goal_slack}", "",
              "| setting | success | 95 % CI | per seed | sub-goals reached | sub-tasks done (physics) |",
              "|---|---|---|---|---|---|"]
     lines += [f"| {s['setting']} | {s['success']}/{s['episodes']} | {s['low']:.2f}-{s['high']:.2f} | {s['per_seed']} | "
