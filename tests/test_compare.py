@@ -23,7 +23,7 @@ def test_compare_trains_each_setting_on_its_own_segmentation_and_resumes(dataset
     data.write_bytes(path.read_bytes())
     out = tmp_path / "compare"
     flags = ["--dataset", str(data), "--settings", "gaze,gaze-norefine,none", "--seeds", "1", "--epochs", "1",
-             "--eval-episodes", "1", "--max-steps", "5", "--workers", "1", "--out", str(out)]
+             "--eval-episodes", "1", "--max-steps", "5", "--goal-slack", "3", "--workers", "1", "--out", str(out)]
     result = compare(*flags)
     assert result.returncode == 0, result.stderr[-2000:]
 
@@ -34,6 +34,7 @@ def test_compare_trains_each_setting_on_its_own_segmentation_and_resumes(dataset
     (refined,) = (out / "gaze").glob("*/metrics.json")
     assert json.loads(unrefined.read_text())["segmentation"]["refine"] is False, "bc.py kept the copy's segmentation"
     assert json.loads(refined.read_text())["segmentation"]["refine"] is True
+    assert json.loads(refined.read_text())["args"]["goal_slack"] == 3
 
     table = (out / "results.md").read_text()
     assert all(f"| {name} | " in table for name in ("gaze", "gaze-norefine", "none"))

@@ -33,6 +33,23 @@ def test_bad_scheme(scheme, horizon, message):
         goal_indices(scheme, 10, horizon=horizon)
 
 
+@pytest.mark.parametrize("slack, due_after", [(2, [6, 8]), (1000, [1004, 1006])])
+def test_demo_goals_pass_an_unreached_subgoal_after_its_segment_plus_slack(slack, due_after):
+    from gazegoal.goals import Episode
+    from gazegoal.wrappers import DemoGoals
+
+    episode = Episode("demo_0", np.arange(10, dtype=np.float32)[:, None], np.array([0, 4, 10]))
+    source = DemoGoals([episode], "gaze", slack=slack)
+    source.start(seed=0)
+    for steps, goal in zip(due_after, [3.0, 9.0]):  # segments of 4 and 6 steps end at frames 3 and 9
+        np.testing.assert_array_equal(source.goal(None), [goal])
+        source.elapsed = steps - 1
+        assert not source.due()
+        source.elapsed = steps
+        assert source.due()
+        source.advance(None)
+
+
 @pytest.fixture(scope="module")
 def segmented(dataset, tmp_path_factory):
     from gazegoal.cli import main
