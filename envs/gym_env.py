@@ -3,12 +3,14 @@
 robosuite's own GymWrapper returns float64 observations under a float32 space, which both
 Gymnasium's and SB3's env checkers reject; this adapter casts, seeds the task's generator from
 ``reset(seed=...)``, and can start an episode from a recorded simulator state
-(``reset(options={"state": ...})``), which is how held-out demos are replayed.
+(``reset(options={"state": ...})``), which is how held-out demos are replayed. A step that
+MuJoCo refuses to simulate truncates the episode instead of raising.
 """
 
 from __future__ import annotations
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 
 from .base import GRIPPER_DIMS
@@ -51,17 +53,26 @@ class TaskEnv(gym.Env):
             self.task.set_state(state)
         self.task.start_episode()
         self._progress = 0
-        return self._observe(), {"success": False, "progress": 0}
+        self._last = self._observe()
+        return self._last, {"success": False, "progress": 0}
 
     def step(self, action):
-        self.task.step(np.asarray(action, dtype=np.float64))
+        try:
+            self.task.step(np.asarray(action, dtype=np.float64))
+        except mujoco.FatalError as error:
+            # a policy can drive the scene where MuJoCo gives up (seen: more contacts for one geom
+            # pair than mj_maxContact); that episode fails, the evaluation around it goes on. The
+            # state is half-stepped, so the last good observation is returned.
+            info = {"success": False, "unstable": True, "progress": self._progress, "error": str(error)}
+            return self._last, 0.0, False, True, info
         success = bool(self.task._check_success())
         unstable = bool(self.task.is_unstable())
         n_subtasks = len(self.task.subtasks)
         while self._progress < n_subtasks and self.task.subtask_complete(self._progress):
             self._progress += 1
         info = {"success": success, "unstable": unstable, "progress": self._progress}
-        return self._observe(), float(success), success, unstable, info
+        self._last = self._observe()
+        return self._last, float(success), success, unstable, info
 
     def render(self):
         if self.render_mode == "rgb_array":

@@ -230,3 +230,20 @@ def test_import_does_not_load_robosuite():
     code = "import sys, gazegoal, gymnasium as gym; gym.spec('GazeGoal-OpenCap'); print('robosuite' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
+
+
+def test_a_step_mujoco_refuses_truncates_the_episode(monkeypatch):
+    import mujoco
+
+    env = gym.make("GazeGoal-OpenCap")
+    obs, _ = env.reset(seed=0)
+
+    def refuse(action):
+        raise mujoco.FatalError("mj_narrowphase: collision function returned 9 contacts for geom pair (90, 93)")
+
+    monkeypatch.setattr(env.unwrapped.task, "step", refuse)
+    after, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    assert truncated and not terminated and reward == 0.0
+    assert info["unstable"] and not info["success"] and "mj_narrowphase" in info["error"]
+    np.testing.assert_array_equal(after["observation"], obs["observation"])
+    env.reset(seed=0)  # the next episode starts as usual
