@@ -34,7 +34,8 @@ def test_bc_runs_end_to_end_for_every_scheme(data, tmp_path, goals):
     result = bc(*flags)
     assert result.returncode == 0, result.stderr[-2000:]
     (run,) = out.iterdir()
-    metrics = json.loads((run / "metrics.json").read_text())
+    (evaluation,) = run.glob("eval-*")
+    metrics = json.loads((evaluation / "metrics.json").read_text())
     assert metrics["episodes"] == 2 and 0 <= metrics["success_ci95"][0] <= metrics["success_ci95"][1] <= 1
     log = json.loads((run / "train_log.json").read_text())
     assert log[-1]["train_nll"] < log[0]["train_nll"], "training reduces the BC loss"
@@ -43,6 +44,9 @@ def test_bc_runs_end_to_end_for_every_scheme(data, tmp_path, goals):
     if goals == "gaze":
         again = bc(*flags)  # every stage is done: nothing is retrained or re-evaluated
         assert again.returncode == 0 and "train NLL" not in again.stdout and "success" not in again.stdout
+        slack = bc(*flags, "--goal-slack", "3")  # another evaluation of the same policy
+        assert slack.returncode == 0 and "train NLL" not in slack.stdout and "success" in slack.stdout
+        assert [p.parent.parent for p in out.glob("*/eval-*/metrics.json")] == [run] * 2
 
 
 def test_bc_with_stereo_image_goals(data, tmp_path):
@@ -54,7 +58,7 @@ def test_bc_with_stereo_image_goals(data, tmp_path):
     (run,) = out.iterdir()
     log = json.loads((run / "train_log.json").read_text())
     assert log[-1]["train_nll"] < log[0]["train_nll"]
-    (gif,) = run.glob("rollout_0_*.gif")
+    (gif,) = run.glob("eval-demo-*/rollout_0_*.gif")
     from PIL import Image
 
     with Image.open(gif) as image:
@@ -100,12 +104,12 @@ def test_opencap_failures_replays_the_runs_episodes(data, tmp_path):
     result = bc("--goals", "gaze", "--goal-source", "demo", "--dataset", str(data), "--epochs", "1",
                 "--eval-episodes", "2", "--max-steps", "8", "--workers", "1", "--out", str(out))
     assert result.returncode == 0, result.stderr[-2000:]
-    (run,) = out.iterdir()
-    replay = subprocess.run([sys.executable, str(ROOT / "train" / "opencap_failures.py"), str(run)],
+    (evaluation,) = out.glob("*/eval-demo-*")
+    replay = subprocess.run([sys.executable, str(ROOT / "train" / "opencap_failures.py"), str(evaluation)],
                             capture_output=True, text=True, env={**os.environ, "MUJOCO_GL": "egl"}, check=False)
     assert replay.returncode == 0, replay.stderr[-2000:]
-    report = json.loads((run / "failures.json").read_text())
-    metrics = json.loads((run / "metrics.json").read_text())
+    report = json.loads((evaluation / "failures.json").read_text())
+    metrics = json.loads((evaluation / "metrics.json").read_text())
     assert [r["length"] for r in report["episodes"]] == [8, 8], "the run's episodes, to its step limit"
     successes = sum(r["outcome"] == "success" for r in report["episodes"])
     assert successes == round(metrics["success_rate"] * metrics["episodes"]) == 0
@@ -139,5 +143,26 @@ def test_bc_retrains_when_the_dataset_is_segmented_again(data, tmp_path):
     segment_dataset(copy, SegmenterConfig(use_feat=False, window=5), write=True)
     again = bc(*flags)
     assert again.returncode == 0 and "train NLL" in again.stdout, "the new segmentation is trained on"
-    windows = sorted(json.loads(m.read_text())["segmentation"]["window"] for m in out.glob("*/metrics.json"))
+    windows = sorted(json.loads(m.read_text())["segmentation"]["window"] for m in out.glob("*/eval-*/metrics.json"))
     assert windows == [5, 20]
+
+
+def test_bc_training_is_reproducible_and_keyed_by_the_demos(data, tmp_path):
+    import torch
+    from stable_baselines3.common.policies import MultiInputActorCriticPolicy
+
+    def train(dataset, out):
+        result = bc("--goals", "fixed", "--dataset", str(dataset), "--epochs", "2", "--eval-episodes", "0",
+                    "--out", str(tmp_path / out))
+        assert result.returncode == 0, result.stderr[-2000:]
+        (policy,) = (tmp_path / out).glob("*/policy.zip")
+        return policy.parent.name, MultiInputActorCriticPolicy.load(policy).state_dict()
+
+    same = tmp_path / "same.hdf5"
+    same.write_bytes(data.read_bytes())
+    (name_a, a), (name_b, b) = train(data, "a"), train(same, "b")
+    assert name_a == name_b and all(torch.equal(a[k], b[k]) for k in a), "same seed, same demos: the same policy"
+
+    with h5py.File(same, "a") as f:
+        f["data/demo_0/expert_actions"][0, 0] += 0.5
+    assert train(same, "c")[0] != name_a, "other demos train another policy"

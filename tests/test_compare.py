@@ -30,8 +30,8 @@ def test_compare_trains_each_setting_on_its_own_segmentation_and_resumes(dataset
     with h5py.File(out / "dataset-norefine.hdf5") as f:
         params = json.loads(f["data/demo_0/subtask_boundaries"].attrs["params"])
     assert params["refine"] is False
-    (unrefined,) = (out / "gaze-norefine").glob("*/metrics.json")
-    (refined,) = (out / "gaze").glob("*/metrics.json")
+    (unrefined,) = (out / "gaze-norefine").glob("*/eval-*/metrics.json")
+    (refined,) = (out / "gaze").glob("*/eval-*/metrics.json")
     assert json.loads(unrefined.read_text())["segmentation"]["refine"] is False, "bc.py kept the copy's segmentation"
     assert json.loads(refined.read_text())["segmentation"]["refine"] is True
     assert json.loads(refined.read_text())["args"]["goal_slack"] == 3

@@ -17,6 +17,12 @@ Stages, each skipped when its output exists and matches its parameters:
    ``learned``), in a vector env with one seed per episode; optionally save GIFs of the first
    ``--videos`` episodes. A sub-goal not reached within its demo segment's length plus
    ``--goal-slack`` steps is passed over (the fixed scheme moves on every H steps).
+
+A run folder ``DIR/<task>-<goals>-s<seed>-<hash>/`` is one trained policy (``policy.zip``,
+``train_log.json``), its hash over the flags that shape training and a fingerprint of the demos.
+Each evaluation of it (goal source, slack, episodes, step limit) gets a folder inside,
+``eval-<source>-<hash>/`` with ``metrics.json`` and the GIFs, so evaluating a policy another
+way does not train it again.
 """
 
 from __future__ import annotations
@@ -102,8 +108,31 @@ def episode_seed(seed: int, episode: int) -> int:
     return 10_000 + seed * 1000 + episode
 
 
+# flags that change the rollouts but not the policy: an evaluation of its own in the run's folder
+EVALUATION = ("goal_source", "goal_slack", "eval_episodes", "max_steps", "binary_gripper")
+# flags that change neither, or only through the demos (which the run's data fingerprint covers)
+UNUSED = ("workers", "videos", "tensorboard", "out", "dataset", "demos", "action_noise")
+
+
 def digest(params: dict) -> str:
     return hashlib.sha1(json.dumps(params, sort_keys=True).encode()).hexdigest()[:10]
+
+
+def data_digest(path: Path, train: list[str], valid: list[str]) -> str:
+    """A fingerprint of the recordings a run learns from and is evaluated on, and of their split:
+    a dataset collected again trains the same run only if it is equal bit for bit. Segmentations
+    are left out (their parameters name the run) and so are rendered images (made from the states)."""
+    sha = hashlib.sha1(json.dumps([train, valid]).encode())
+
+    def add(name, item):
+        if isinstance(item, h5py.Dataset) and name != "subtask_boundaries" and not name.endswith("_image"):
+            sha.update(name.encode())
+            sha.update(np.ascontiguousarray(item[()]).tobytes())
+
+    with h5py.File(path, "r") as f:
+        for demo in train + valid:
+            f["data"][demo].visititems(add)
+    return sha.hexdigest()[:10]
 
 
 def ensure_dataset(args: Args) -> Path:
@@ -150,8 +179,9 @@ def ensure_images(path: Path, size: str) -> None:
     render_dataset(path, parse_size(size))
 
 
-def ensure_split(path: Path, fraction: float, seed: int) -> tuple[list[str], list[str]]:
-    """robomimic's mask/train and mask/valid, made once per dataset by demo."""
+def ensure_split(path: Path, fraction: float, seed: int = 0) -> tuple[list[str], list[str]]:
+    """robomimic's mask/train and mask/valid, made once per dataset by demo, with a seed of the
+    dataset's rather than the run's, so every run on a dataset shares one split whichever ran first."""
     from gazegoal.dataset import demo_keys
 
     with h5py.File(path, "r") as f:
@@ -267,7 +297,7 @@ def evaluate(task: str, env_kwargs: dict, act, episodes: int, workers: int, seed
     return [results[i] for i in range(episodes)]
 
 
-def save_videos(run: Path, args: Args, env_kwargs: dict, act) -> None:
+def save_videos(folder: Path, args: Args, env_kwargs: dict, act) -> None:
     """GIFs of the first ``--videos`` evaluation episodes from the left head camera."""
     from PIL import Image
 
@@ -280,7 +310,7 @@ def save_videos(run: Path, args: Args, env_kwargs: dict, act) -> None:
             frames.append(env.render())
             done = terminated or truncated
         outcome = "success" if info["success"] else "failure"
-        Image.fromarray(frames[0]).save(run / f"rollout_{i}_{outcome}.gif", save_all=True, duration=100, loop=0,
+        Image.fromarray(frames[0]).save(folder / f"rollout_{i}_{outcome}.gif", save_all=True, duration=100, loop=0,
                                         append_images=[Image.fromarray(f) for f in frames[1:]])
     env.close()
 
@@ -304,13 +334,15 @@ def main():
     segmentation = ensure_segmentation(path)
     if args.goal_images != "none":
         ensure_images(path, args.image_size)
-    train, valid = ensure_split(path, args.valid_fraction, args.seed)
-    # what cannot change the results stays out of the run's name
-    params = {k: v for k, v in asdict(args).items() if k not in ("workers", "videos", "tensorboard")}
+    train, valid = ensure_split(path, args.valid_fraction)
+    # a run is one trained policy, named by what shapes it; each evaluation of it has a folder inside
+    data = data_digest(path, train, valid)
+    params = {k: v for k, v in asdict(args).items() if k not in EVALUATION + UNUSED} | {"data": data}
     if args.goals == "gaze":  # a dataset segmented again (other parameters) trains a new policy
         params["segmentation"] = segmentation
-    run = Path(args.out) / f"{args.task}-{args.goals}-{args.goal_source}-s{args.seed}-{digest(params)}"
-    run.mkdir(parents=True, exist_ok=True)
+    run = Path(args.out) / f"{args.task}-{args.goals}-s{args.seed}-{digest(params)}"
+    evaluation = run / f"eval-{args.goal_source}-{digest({k: getattr(args, k) for k in EVALUATION})}"
+    evaluation.mkdir(parents=True, exist_ok=True)
 
     env_kwargs = eval_env_kwargs(args, train, valid)
     probe = gym.make(f"gazegoal:GazeGoal-{args.task}", **env_kwargs)
@@ -374,9 +406,9 @@ def main():
 
     # ---- evaluation: rollouts in simulation on unseen initial states
     act = actor(policy, gripper_dims, args.binary_gripper)
-    metrics_file = run / "metrics.json"
-    if args.videos and not list(run.glob("rollout_*.gif")):
-        save_videos(run, args, env_kwargs, act)
+    metrics_file = evaluation / "metrics.json"
+    if args.videos and not list(evaluation.glob("rollout_*.gif")):
+        save_videos(evaluation, args, env_kwargs, act)
     if args.eval_episodes == 0 or metrics_file.exists():
         return
     started = time.time()
@@ -386,6 +418,7 @@ def main():
     metrics = {
         "args": asdict(args),
         "segmentation": segmentation,
+        "data": data,
         "episodes": len(results),
         "success_rate": successes / len(results),
         "success_ci95": [low, high],
@@ -397,7 +430,7 @@ def main():
     metrics_file.write_text(json.dumps(metrics, indent=1))
     print(f"{args.goals}: success {successes}/{len(results)} ({metrics['success_rate']:.0%}, "
           f"95% CI {low:.2f}-{high:.2f}), sub-goals reached {metrics['mean_subgoals_reached']:.2f}, "
-          f"sub-tasks done {metrics['mean_subtasks_done']:.2f}; {run}")
+          f"sub-tasks done {metrics['mean_subtasks_done']:.2f}; {evaluation}")
 
 
 if __name__ == "__main__":

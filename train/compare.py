@@ -7,8 +7,9 @@ Writes ``results.csv``, ``results.md`` and ``results.png`` (success with 95 % Wi
 into ``--out``. Segmenter variants train on a copy of the dataset segmented their way:
 ``gaze-norefine`` (no refinement across demos: does the segmenter's consistency matter
 downstream?) and ``gaze-w5`` (a 5-step median window, which MoveFlask's short saccades need).
-Runs already finished (their ``metrics.json`` exists) are not redone, so an interrupted
-comparison resumes.
+Runs already finished (their evaluation's ``metrics.json`` exists) are not redone, so an
+interrupted comparison resumes, and a policy evaluated another way (``--goal-slack``, episodes)
+is not trained again.
 """
 
 from __future__ import annotations
@@ -87,7 +88,7 @@ def bc(args: Args, dataset: Path, flags: list[str], seed: int, out: Path) -> dic
     horizon = int(dict(zip(flags, flags[1:])).get("--horizon", BCArgs.horizon))
     asked = {"dataset": str(dataset), "seed": seed, "epochs": args.epochs, "eval_episodes": args.eval_episodes,
              "max_steps": args.max_steps, "goal_source": args.goal_source, "goal_slack": args.goal_slack, "goals": flags[1], "horizon": horizon}
-    for metrics_file in out.glob("*/metrics.json"):  # the folder may also hold runs of other configurations
+    for metrics_file in out.glob("*/eval-*/metrics.json"):  # the folder may also hold runs of other configurations
         metrics = json.loads(metrics_file.read_text())
         if all(metrics["args"][k] == v for k, v in asked.items()):
             return metrics

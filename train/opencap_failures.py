@@ -1,6 +1,6 @@
 """Where do a bc.py policy's OpenCap rollouts fail? Replays a run's evaluation episodes and sorts each.
 
-    python train/opencap_failures.py runs/compare-opencap/gaze/OpenCap-gaze-demo-s0-<hash>
+    python train/opencap_failures.py runs/compare-opencap/gaze/OpenCap-gaze-s0-<hash>/eval-demo-<hash>
 
 The episodes are the run's own (same seeds, same held-out demos, same thresholded gripper), but the
 policy sees one observation at a time here instead of a batch from the vector env; float rounding
@@ -16,7 +16,7 @@ that contact amplifies can turn an episode the other way (fixed H=20 seed 1: 11 
 
 For every episode it also records where the left hand first closed: its horizontal distance
 from the cap's centre (a grasp the expert makes within a few millimetres). Writes
-``failures.json`` into the run.
+``failures.json`` next to the evaluation's metrics.
 """
 
 from __future__ import annotations
@@ -53,21 +53,23 @@ def classify(trace: list[dict], success: bool) -> str:
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("run", type=Path, help="a bc.py run folder (policy.zip and metrics.json)")
+    parser.add_argument("evaluation", type=Path,
+                        help="a bc.py evaluation folder (its metrics.json, and policy.zip in the run above it)")
     parser.add_argument("--episodes", type=int, default=0, help="how many of its episodes (0: all it evaluated)")
     options = parser.parse_args()
-    run = options.run
-    if not (run / "metrics.json").exists() or not (run / "policy.zip").exists():
-        parser.error(f"{run} is not a finished bc.py run (needs policy.zip and metrics.json)")
-    metrics = json.loads((run / "metrics.json").read_text())
+    evaluation = options.evaluation
+    if not (evaluation / "metrics.json").exists() or not (evaluation.parent / "policy.zip").exists():
+        parser.error(f"{evaluation} is not a finished bc.py evaluation (needs metrics.json, and policy.zip "
+                     f"in {evaluation.parent})")
+    metrics = json.loads((evaluation / "metrics.json").read_text())
     args = Args(**metrics["args"])
     if args.task != "OpenCap":
-        parser.error(f"{run} is a {args.task} run; this script reads OpenCap's bottle and cap")
+        parser.error(f"{evaluation} is a {args.task} run; this script reads OpenCap's bottle and cap")
     torch.set_num_threads(1)
     episodes = options.episodes or metrics["episodes"]
 
-    policy = MultiInputActorCriticPolicy.load(run / "policy.zip")
-    train, valid = ensure_split(Path(args.dataset), args.valid_fraction, args.seed)
+    policy = MultiInputActorCriticPolicy.load(evaluation.parent / "policy.zip")
+    train, valid = ensure_split(Path(args.dataset), args.valid_fraction)
     env = gym.make("gazegoal:GazeGoal-OpenCap", **eval_env_kwargs(args, train, valid))
     task = env.unwrapped.task
     gripper_dims = list(env.unwrapped.gripper_dims)
@@ -94,7 +96,7 @@ def main():
                for o in outcomes}
     summary = {o: {"episodes": n, "median_left_close_offset_cm": round(float(np.median(offsets[o])), 1) if offsets[o] else None}
                for o, n in outcomes.most_common()}
-    (run / "failures.json").write_text(json.dumps({"summary": summary, "episodes": rows}, indent=1))
+    (evaluation / "failures.json").write_text(json.dumps({"summary": summary, "episodes": rows}, indent=1))
     for outcome, entry in summary.items():
         print(f"{outcome:>14}: {entry['episodes']:3d}  left hand closed {entry['median_left_close_offset_cm']} cm "
               f"from the cap (median)")
