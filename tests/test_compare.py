@@ -42,3 +42,8 @@ def test_compare_trains_each_setting_on_its_own_segmentation_and_resumes(dataset
 
     again = compare(*flags)
     assert again.returncode == 0 and "train NLL" not in again.stdout, "finished runs are not redone"
+
+    slack = compare(*flags, "--goal-slack", "4", "--runs", str(out), "--out", str(tmp_path / "slack4"))
+    assert slack.returncode == 0 and "train NLL" not in slack.stdout, "the same policies, evaluated again"
+    assert "goal slack 4" in (tmp_path / "slack4" / "results.md").read_text()
+    assert len(list(out.glob("*/*/eval-*/metrics.json"))) == 6

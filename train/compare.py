@@ -8,8 +8,11 @@ into ``--out``. Segmenter variants train on a copy of the dataset segmented thei
 ``gaze-norefine`` (no refinement across demos: does the segmenter's consistency matter
 downstream?) and ``gaze-w5`` (a 5-step median window, which MoveFlask's short saccades need).
 Runs already finished (their evaluation's ``metrics.json`` exists) are not redone, so an
-interrupted comparison resumes, and a policy evaluated another way (``--goal-slack``, episodes)
-is not trained again.
+interrupted comparison resumes. The runs and segmented copies live in ``--runs`` (default:
+``--out``); a policy evaluated another way (goal source, ``--goal-slack``, episodes) is not
+trained again, so the same policies can be compared under other evaluations::
+
+    python train/compare.py --goal-source learned --runs runs/compare-opencap --out runs/compare-opencap-learned
 """
 
 from __future__ import annotations
@@ -45,7 +48,8 @@ class Args:
     goal_source: str = "demo"  # demo goals isolate the goal scheme from the sub-goal predictor
     goal_slack: int = BCArgs.goal_slack  # steps past a sub-goal's segment length before the next
     workers: int = 2
-    out: str = ""  # default: runs/compare-<task>
+    out: str = ""  # results; default: runs/compare-<task>
+    runs: str = ""  # bc.py runs and segmented copies; default: --out
 
 
 SETTINGS = [  # (name, bc.py flags)
@@ -72,6 +76,7 @@ def parse_args() -> Args:
         parser.error(f"unknown settings {sorted(unknown)}; choose from {', '.join(known)}")
     args.dataset = args.dataset or f"data/{args.task.lower()}-{args.demos}.hdf5"
     args.out = args.out or f"runs/compare-{args.task.lower()}"
+    args.runs = args.runs or args.out
     return args
 
 
@@ -118,8 +123,9 @@ def segmented_copy(dataset: Path, out: Path, setting: str) -> Path:
 
 def main():
     args = parse_args()
-    out = Path(args.out)
+    out, runs = Path(args.out), Path(args.runs)
     out.mkdir(parents=True, exist_ok=True)
+    runs.mkdir(parents=True, exist_ok=True)
     dataset = Path(args.dataset)
     if not dataset.exists():  # as bc.py would collect it (seed 0), before any copy is made of it
         from gazegoal.envs.recorder import collect
@@ -130,8 +136,8 @@ def main():
     chosen = [(n, f) for n, f in SETTINGS if args.settings == "all" or key(n) in args.settings.split(",")]
     for name, flags in chosen:
         for seed in range(args.seeds):
-            data = segmented_copy(dataset, out, name) if name in SEGMENTER_VARIANTS else dataset
-            metrics = bc(args, data, flags, seed, out / key(name))
+            data = segmented_copy(dataset, runs, name) if name in SEGMENTER_VARIANTS else dataset
+            metrics = bc(args, data, flags, seed, runs / key(name))
             rows.append({"setting": name, "seed": seed, "episodes": metrics["episodes"],
                          "success_rate": metrics["success_rate"], "ci_low": metrics["success_ci95"][0],
                          "ci_high": metrics["success_ci95"][1], "subgoals": metrics["mean_subgoals_reached"],
