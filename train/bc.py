@@ -239,6 +239,12 @@ def relabel(path: Path, names: list[str], scheme: str, horizon: int, obs_space: 
     return inputs, cat(actions)
 
 
+def nll(policy, obs: dict, actions: torch.Tensor) -> torch.Tensor:
+    """Mean negative log-likelihood of the demonstrated actions under the policy's action
+    distribution (its value head, which BC does not train, is not run)."""
+    return -policy.get_distribution(obs).log_prob(actions).mean()
+
+
 def eval_env_kwargs(args: Args, train: list[str], valid: list[str]) -> dict:
     """``gym.make`` keywords of the evaluation env: goals of held-out demos, or a predictor fitted
     on the training demos."""
@@ -379,16 +385,15 @@ def main():
             losses = []
             for start in range(0, len(order), args.batch_size):
                 idx = order[start : start + args.batch_size]
-                _, log_prob, _ = policy.evaluate_actions({k: v[idx] for k, v in x_train.items()}, y_train[idx])
-                loss = -log_prob.mean()
+                loss = nll(policy, {k: v[idx] for k, v in x_train.items()}, y_train[idx])
                 optimizer.zero_grad()
                 loss.backward()
                 optimizer.step()
                 losses.append(loss.item())
             policy.eval()
             with torch.no_grad():
-                _, log_prob, _ = policy.evaluate_actions(x_valid, y_valid)
-            log.append({"epoch": epoch, "train_nll": float(np.mean(losses)), "valid_nll": float(-log_prob.mean())})
+                valid_nll = float(nll(policy, x_valid, y_valid))
+            log.append({"epoch": epoch, "train_nll": float(np.mean(losses)), "valid_nll": valid_nll})
             if log[-1]["valid_nll"] <= min(entry["valid_nll"] for entry in log):
                 best = copy.deepcopy(policy.state_dict())  # robomimic keeps the best-validation checkpoint
             if writer:

@@ -3,7 +3,7 @@
     MUJOCO_GL=egl python tests/bench/bench_bc.py [--samples 20000] [--epochs 3] [--episodes 10 (0: training only)]
 
 1. train/bc.py's training step (SB3 ``MultiInputActorCriticPolicy`` with the standardising
-   extractor, action NLL, Adam) against a bare torch loop on the same MLP (256-256 tanh, Gaussian
+   extractor, bc.py's action NLL, Adam) against a bare torch loop on the same MLP (256-256 tanh, Gaussian
    with a learned state-independent std) on the same tensors, in this process, with 2 torch
    threads and with 1 (what bc.py uses);
 2. evaluation episodes/min through train/bc.py's ``evaluate`` (vector env of registered ids,
@@ -21,7 +21,7 @@ import torch
 from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "train"))
-from bc import evaluate  # noqa: E402
+from bc import evaluate, nll  # noqa: E402
 
 from gazegoal.policies import NormalizedExtractor, observation_stats  # noqa: E402
 
@@ -44,8 +44,7 @@ def sb3_rate(x, y, epochs, batch_size):
     t0 = time.perf_counter()
     for _ in range(epochs):
         for idx in batches(len(y), batch_size, generator):
-            _, log_prob, _ = policy.evaluate_actions({k: v[idx] for k, v in x.items()}, y[idx])
-            loss = -log_prob.mean()
+            loss = nll(policy, {k: v[idx] for k, v in x.items()}, y[idx])
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
