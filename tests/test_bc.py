@@ -39,6 +39,8 @@ def test_bc_runs_end_to_end_for_every_scheme(data, tmp_path, goals):
     assert metrics["episodes"] == 2 and 0 <= metrics["success_ci95"][0] <= metrics["success_ci95"][1] <= 1
     log = json.loads((run / "train_log.json").read_text())
     assert log[-1]["train_nll"] < log[0]["train_nll"], "training reduces the BC loss"
+    trained_with = json.loads((run / "machine.json").read_text())
+    assert trained_with == metrics["machine"] and trained_with["isa"] and trained_with["torch"]
     with h5py.File(data) as f:
         assert len(f["mask/train"]) + len(f["mask/valid"]) == 2
     if goals == "gaze":

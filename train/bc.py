@@ -135,6 +135,20 @@ def data_digest(path: Path, train: list[str], valid: list[str]) -> str:
     return sha.hexdigest()[:10]
 
 
+def machine() -> dict:
+    """What a policy was trained or evaluated with: the same run gives the same weights bit for bit
+    only with the same libraries on the same kind of CPU (torch picks kernels by instruction set)."""
+    import platform
+    from importlib.metadata import version
+
+    cpu = Path("/proc/cpuinfo")
+    models = [line.split(":", 1)[1].strip() for line in cpu.read_text().splitlines()
+              if line.startswith("model name")] if cpu.exists() else []
+    return {"cpu": models[0] if models else platform.processor(), "isa": torch.backends.cpu.get_cpu_capability(),
+            "python": platform.python_version(),
+            **{name: version(name) for name in ("torch", "numpy", "mujoco", "robosuite", "stable-baselines3")}}
+
+
 def ensure_dataset(args: Args) -> Path:
     from gazegoal.envs.recorder import collect
 
@@ -403,6 +417,7 @@ def main():
         policy.load_state_dict(best)
         policy.save(policy_file)
         (run / "train_log.json").write_text(json.dumps(log, indent=1))
+        (run / "machine.json").write_text(json.dumps(machine(), indent=1))
         best_epoch = min(log, key=lambda entry: entry["valid_nll"])["epoch"]
         print(f"train NLL {log[0]['train_nll']:.3f} -> {log[-1]['train_nll']:.3f}, valid NLL {log[-1]['valid_nll']:.3f}; "
               f"kept epoch {best_epoch} (valid NLL {log[best_epoch]['valid_nll']:.3f})")
@@ -424,6 +439,7 @@ def main():
         "args": asdict(args),
         "segmentation": segmentation,
         "data": data,
+        "machine": machine(),
         "episodes": len(results),
         "success_rate": successes / len(results),
         "success_ci95": [low, high],
