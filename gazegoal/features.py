@@ -10,6 +10,7 @@ demo's gaze and images, the model, crop size and window, so each is computed onc
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 from pathlib import Path
 
@@ -40,8 +41,17 @@ def crop_images(images: np.ndarray, centres: np.ndarray, size: int) -> np.ndarra
     return crops
 
 
+def native_bf16() -> bool:
+    """Whether the CPU multiplies bf16 in hardware (AVX512-BF16 or AMX). Elsewhere torch emulates
+    bf16, several times slower than float32 (6x for ViT-B-32 on an AVX2 EPYC)."""
+    cpuinfo = Path("/proc/cpuinfo")
+    flags = cpuinfo.read_text() if cpuinfo.exists() else ""
+    return "avx512_bf16" in flags or "amx_bf16" in flags
+
+
 class ClipFeatures:
-    """Batched open_clip embeddings of crops (bf16 autocast on CPU, CUDA when available)."""
+    """Batched open_clip embeddings of crops (fp16 on CUDA when available; on CPU bf16 autocast
+    where the CPU has bf16 arithmetic, float32 elsewhere)."""
 
     def __init__(self, pretrained: str | None = DEFAULT_PRETRAINED, batch_size: int = 128, device: str | None = None,
                  cache_dir: str | Path | None = None):
@@ -51,6 +61,7 @@ class ClipFeatures:
         self.torch = torch
         self.pretrained = None if pretrained in (None, "none", "None") else str(pretrained)
         self.device = device or ("cuda" if torch.cuda.is_available() else "cpu")
+        self.precision = "fp16" if self.device == "cuda" else "bf16" if native_bf16() else "fp32"
         self.model, _, preprocess = open_clip.create_model_and_transforms(MODEL, pretrained=self.pretrained)
         self.model.eval().to(self.device)
         self.batch_size = batch_size
@@ -64,9 +75,11 @@ class ClipFeatures:
         self.resolution = size[0] if isinstance(size, (tuple, list)) else size
 
     def _autocast(self):
-        if self.device == "cuda":
+        if self.precision == "fp16":
             return self.torch.autocast("cuda", dtype=self.torch.float16)
-        return self.torch.autocast("cpu", dtype=self.torch.bfloat16)
+        if self.precision == "bf16":
+            return self.torch.autocast("cpu", dtype=self.torch.bfloat16)
+        return contextlib.nullcontext()
 
     def embed(self, crops: np.ndarray) -> np.ndarray:
         """(N, b, b, 3) uint8 RGB crops -> (N, 512) unit-norm float32 features."""
@@ -87,7 +100,7 @@ class ClipFeatures:
     def _cache_key(self, demo, crop: int, window: int) -> str:
         digest = hashlib.sha1()
         for part in (demo.gaze.tobytes(), demo.left_images[:: max(1, len(demo.left_images) // 8)].tobytes(),
-                     str((MODEL, self.pretrained, crop, window, demo.name)).encode()):
+                     str((MODEL, self.pretrained, self.precision, crop, window, demo.name)).encode()):
             digest.update(part)
         return digest.hexdigest()
 
