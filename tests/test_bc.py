@@ -75,6 +75,7 @@ def test_bc_with_stereo_image_goals(data, tmp_path):
         (["--goal-source", "oracle"], "--goal-source must be demo or learned"),
         (["--goal-images", "stereo"], "--goal-images needs --goal-source demo"),
         (["--goal-slack", "-1"], "--goal-slack >= 0"),
+        (["--chunk", "0"], "and --chunk must be >= 1"),
     ],
 )
 def test_bc_bad_flags(flags, message):
@@ -168,3 +169,68 @@ def test_bc_training_is_reproducible_and_keyed_by_the_demos(data, tmp_path):
     with h5py.File(same, "a") as f:
         f["data/demo_0/expert_actions"][0, 0] += 0.5
     assert train(same, "c")[0] != name_a, "other demos train another policy"
+
+
+def test_action_chunk_labels_are_the_next_actions(data):
+    import gymnasium as gym
+    import numpy as np
+
+    sys.path.insert(0, str(ROOT / "train"))
+    from bc import relabel
+
+    probe = gym.make("gazegoal:GazeGoal-OpenCap")
+    spaces = (probe.unwrapped.observation_space, probe.get_wrapper_attr("space"))
+    dim = probe.action_space.shape[0]
+    probe.close()
+    with h5py.File(data) as f:
+        expert = np.asarray(f["data/demo_0/expert_actions"], dtype=np.float32)
+    _, single = relabel(data, ["demo_0"], "fixed", 10, *spaces)
+    _, chunks = relabel(data, ["demo_0"], "fixed", 10, *spaces, chunk=3)
+    np.testing.assert_array_equal(single.numpy(), expert)
+    chunks = chunks.numpy().reshape(len(expert), 3, dim)
+    np.testing.assert_array_equal(chunks[:-2, 2], expert[2:])
+    np.testing.assert_array_equal(chunks[-1], np.repeat(expert[-1:], 3, axis=0))  # held past the demo's end
+
+
+def test_actor_averages_the_chunks_predicted_for_each_step():
+    import gymnasium as gym
+    import numpy as np
+
+    sys.path.insert(0, str(ROOT / "train"))
+    from bc import Actor
+
+    class Replay:  # a policy of 3-step chunks of a 1-d action: call n predicts n, n + 10, n + 20
+        action_space = gym.spaces.Box(-100, 100, (3,), np.float32)
+        calls = 0
+
+        def predict(self, obs, deterministic):
+            self.calls += 1
+            return np.tile(np.float32([self.calls, self.calls + 10, self.calls + 20]), (len(obs), 1)), None
+
+    act = Actor(Replay(), 1, binary_gripper=False)
+    obs = np.zeros((2, 1))
+    assert act(obs)[0, 0] == 1, "a first call has only its own prediction"
+    w = np.exp(0.01 * np.arange(3))  # older predictions weigh more (ACT)
+    np.testing.assert_allclose(act(obs)[:, 0], (w[0] * 2 + w[1] * 11) / w[:2].sum(), rtol=1e-6)
+    np.testing.assert_allclose(act(obs)[:, 0], (w[0] * 3 + w[1] * 12 + w[2] * 21) / w.sum(), rtol=1e-6)
+    act.reset(np.array([True, False]))
+    step = act(obs)[:, 0]
+    assert step[0] == 4 and step[1] == np.float32((w[0] * 4 + w[1] * 13 + w[2] * 22) / w.sum()), \
+        "a reset env forgets its chunks, the other does not"
+
+
+def test_bc_trains_and_rolls_out_a_policy_of_action_chunks(data, tmp_path):
+    from stable_baselines3.common.policies import MultiInputActorCriticPolicy
+
+    out = tmp_path / "runs"
+    flags = ["--goals", "fixed", "--goal-source", "demo", "--dataset", str(data), "--epochs", "2",
+             "--eval-episodes", "2", "--max-steps", "12", "--workers", "2", "--out", str(out)]
+    chunked = bc(*flags, "--chunk", "4")
+    assert chunked.returncode == 0, chunked.stderr[-2000:]
+    assert bc(*flags).returncode == 0
+    runs = {json.loads(m.read_text())["args"]["chunk"]: m.parent.parent for m in out.glob("*/eval-*/metrics.json")}
+    assert set(runs) == {1, 4}, "the chunk size names the run"
+    sizes = {k: MultiInputActorCriticPolicy.load(run / "policy.zip").action_space.shape[0] for k, run in runs.items()}
+    assert sizes[4] == 4 * sizes[1] == 4 * 14
+    metrics = json.loads(next(runs[4].glob("eval-*/metrics.json")).read_text())
+    assert metrics["episodes"] == 2 and metrics["mean_length"] == 12

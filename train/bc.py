@@ -11,7 +11,9 @@ Stages, each skipped when its output exists and matches its parameters:
 4. train an SB3 ``MultiInputPolicy`` over the wrapper's Dict observation (inputs standardised
    with the training demos' statistics) by maximum likelihood of the expert's actions, keeping
    the epoch with the best validation loss (the policy can be fine-tuned with PPO/SAC, or
-   SAC + HER on the wrapper's ``compute_reward``);
+   SAC + HER on the wrapper's ``compute_reward``); with ``--chunk K`` it predicts the next K
+   actions (ACT's action chunks), and the rollout averages the K predictions made for each step
+   (ACT's temporal ensembling);
 5. evaluate by rollouts through ``gym.make("GazeGoal-<Task>")`` on initial states the policy never
    saw (held-out demos for ``--goal-source demo``, with or without goals; fresh seeds for
    ``learned``), in a vector env with one seed per episode; optionally save GIFs of the first
@@ -57,6 +59,7 @@ class Args:
     epochs: int = 200
     batch_size: int = 256
     lr: float = 1e-3
+    chunk: int = 1  # actions predicted per step (ACT's action chunks); rollouts average their overlap
     valid_fraction: float = 0.2
     eval_episodes: int = 50
     max_steps: int = 0  # episode step limit; 0: the task's registered limit
@@ -70,7 +73,7 @@ class Args:
     out: str = "runs"
 
 
-def parse_args() -> Args:
+def parse_args(argv: list[str] | None = None) -> Args:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     for name, default in asdict(Args()).items():
         flag = f"--{name.replace('_', '-')}"
@@ -78,7 +81,7 @@ def parse_args() -> Args:
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default)
         else:
             parser.add_argument(flag, type=type(default), default=default)
-    args = Args(**vars(parser.parse_args()))
+    args = Args(**vars(parser.parse_args(argv)))
     args.dataset = args.dataset or f"data/{args.task.lower()}-{args.demos}.hdf5"
     from gazegoal.goals import GOAL_IMAGES, check_scheme
 
@@ -98,8 +101,8 @@ def parse_args() -> Args:
             import tensorboard  # noqa: F401
         except ImportError:
             parser.error("--tensorboard needs the tensorboard package: pip install -e '.[tb]'")
-    if args.epochs < 1 or args.eval_episodes < 0 or args.workers < 1 or args.goal_slack < 0:
-        parser.error("--epochs and --workers must be >= 1, --eval-episodes and --goal-slack >= 0")
+    if min(args.epochs, args.workers, args.chunk) < 1 or args.eval_episodes < 0 or args.goal_slack < 0:
+        parser.error("--epochs, --workers and --chunk must be >= 1, --eval-episodes and --goal-slack >= 0")
     return args
 
 
@@ -112,6 +115,14 @@ def episode_seed(seed: int, episode: int) -> int:
 EVALUATION = ("goal_source", "goal_slack", "eval_episodes", "max_steps", "binary_gripper")
 # flags that change neither, or only through the demos (which the run's data fingerprint covers)
 UNUSED = ("workers", "videos", "tensorboard", "out", "dataset", "demos", "action_noise")
+# flags added after runs were first named enter a run's name only away from their default, so a
+# run trained before the flag existed keeps its name
+ADDED = {"chunk": 1}
+
+
+def run_params(args: Args) -> dict:
+    return {k: v for k, v in asdict(args).items()
+            if k not in EVALUATION + UNUSED and not (k in ADDED and v == ADDED[k])}
 
 
 def digest(params: dict) -> str:
@@ -214,9 +225,9 @@ def ensure_split(path: Path, fraction: float, seed: int = 0) -> tuple[list[str],
 
 
 def relabel(path: Path, names: list[str], scheme: str, horizon: int, obs_space: gym.spaces.Dict, space,
-            goal_images: str = "none", embed=None):
-    """Dict observations (observation, achieved_goal, desired_goal[, desired_goal_image]) and
-    actions of every step."""
+            goal_images: str = "none", embed=None, chunk: int = 1):
+    """Dict observations (observation, achieved_goal, desired_goal[, desired_goal_image]) of every
+    step, and its next ``chunk`` actions flattened (the last action repeated past a demo's end)."""
     from gazegoal.dataset import attach_goal_images, load_episodes
     from gazegoal.goals import goal_indices
 
@@ -245,7 +256,9 @@ def relabel(path: Path, names: list[str], scheme: str, horizon: int, obs_space: 
                 if episode.images is not None:
                     images.append(np.stack([episode.images[i] for i in index.tolist()]))
             labels = "expert_actions" if "expert_actions" in group else "actions"
-            actions.append(np.asarray(group[labels], dtype=np.float32))
+            demo_actions = np.asarray(group[labels], dtype=np.float32)
+            ahead = np.minimum(np.arange(len(demo_actions))[:, None] + np.arange(chunk), len(demo_actions) - 1)
+            actions.append(demo_actions[ahead].reshape(len(demo_actions), -1))
     cat = lambda xs: torch.as_tensor(np.concatenate(xs))  # noqa: E731
     inputs = {"observation": cat(obs), "achieved_goal": cat(achieved), "desired_goal": cat(desired)}
     if images:
@@ -271,20 +284,56 @@ def eval_env_kwargs(args: Args, train: list[str], valid: list[str]) -> dict:
     return kwargs
 
 
-def actor(policy, gripper_dims: list[int], binary_gripper: bool):
-    """Batched observations -> the policy's mean actions, grippers thresholded at 0 if asked."""
-    def act(obs):
+def chunk_space(space: gym.spaces.Box, chunk: int) -> gym.spaces.Box:
+    """The policy's action space: ``chunk`` consecutive actions of the env, flattened."""
+    return gym.spaces.Box(np.tile(space.low, chunk), np.tile(space.high, chunk), dtype=space.dtype)
+
+
+class Actor:
+    """Batched observations -> actions of a cloned policy: its mean action, or for a policy of
+    action chunks the average of the predictions made for this step by the last K calls (ACT's
+    temporal ensembling, an older prediction weighted exp(0.01 * its age) as in ACT); gripper
+    commands thresholded at 0 if asked. ``reset(mask)`` forgets the predictions made for envs whose
+    episode starts again.
+
+        act = Actor(policy, env.action_space.shape[0], env.unwrapped.gripper_dims)
+        obs, _ = env.reset(); act.reset()
+        obs, *_ = env.step(act({k: v[None] for k, v in obs.items()})[0])
+    """
+
+    DECAY = 0.01
+
+    def __init__(self, policy, action_dim: int, gripper_dims: list[int] = (), binary_gripper: bool = True):
+        self.policy, self.dim = policy, action_dim
+        self.chunk = policy.action_space.shape[0] // action_dim
+        self.gripper_dims, self.binary_gripper = list(gripper_dims), binary_gripper
+        self.past = None  # (envs, age, step of the chunk, action): the chunk predicted `age` calls ago
+        self.known = None  # (envs, age): that chunk was predicted in the env's current episode
+
+    def reset(self, mask=None) -> None:
+        if self.known is not None:
+            self.known[slice(None) if mask is None else mask] = False
+
+    def __call__(self, obs) -> np.ndarray:
         with torch.no_grad():
-            action, _ = policy.predict(obs, deterministic=True)
-        if binary_gripper:
-            action[..., gripper_dims] = np.where(action[..., gripper_dims] > 0, 1.0, -1.0)
+            prediction, _ = self.policy.predict(obs, deterministic=True)
+        chunks = prediction.reshape(len(prediction), self.chunk, self.dim)
+        if self.past is None or len(self.past) != len(chunks):
+            self.past = np.zeros((len(chunks), self.chunk, self.chunk, self.dim), dtype=chunks.dtype)
+            self.known = np.zeros((len(chunks), self.chunk), dtype=bool)
+        self.past, self.known = np.roll(self.past, 1, axis=1), np.roll(self.known, 1, axis=1)
+        self.past[:, 0], self.known[:, 0] = chunks, True
+        ages = np.arange(self.chunk)
+        weights = self.known * np.exp(self.DECAY * ages)
+        now = self.past[:, ages, ages]  # each remembered chunk's action for this step
+        action = ((weights[..., None] * now).sum(1) / weights.sum(1, keepdims=True)).astype(chunks.dtype)
+        if self.binary_gripper:
+            action[..., self.gripper_dims] = np.where(action[..., self.gripper_dims] > 0, 1.0, -1.0)
         return action
 
-    return act
 
-
-def evaluate(task: str, env_kwargs: dict, act, episodes: int, workers: int, seed: int = 0) -> list[dict]:
-    """Roll out ``act`` (batched observations -> actions) for ``episodes`` episodes on ``workers`` cores."""
+def evaluate(task: str, env_kwargs: dict, act: Actor, episodes: int, workers: int, seed: int = 0) -> list[dict]:
+    """Roll out ``act`` for ``episodes`` episodes on ``workers`` cores."""
     n_envs = min(workers, episodes)
     make = lambda: gym.make(f"gazegoal:GazeGoal-{task}", **env_kwargs)  # noqa: E731
     # no autoreset: each episode is reset with its own seed, so episode i always starts from the
@@ -294,6 +343,7 @@ def evaluate(task: str, env_kwargs: dict, act, episodes: int, workers: int, seed
            else gym.vector.SyncVectorEnv([make], autoreset_mode=manual))
     episode_of = list(range(n_envs))
     obs, _ = vec.reset(seed=[episode_seed(seed, i) for i in episode_of])
+    act.reset()
     results, lengths = {}, np.zeros(n_envs, dtype=int)
     bar = tqdm(total=episodes, desc="evaluate", unit="episode")
     while len(results) < episodes:
@@ -312,18 +362,20 @@ def evaluate(task: str, env_kwargs: dict, act, episodes: int, workers: int, seed
             mask = np.zeros(n_envs, dtype=bool)
             mask[done] = True
             obs, _ = vec.reset(seed=[episode_seed(seed, i) for i in episode_of], options={"reset_mask": mask})
+            act.reset(mask)
     bar.close()
     vec.close()
     return [results[i] for i in range(episodes)]
 
 
-def save_videos(folder: Path, args: Args, env_kwargs: dict, act) -> None:
+def save_videos(folder: Path, args: Args, env_kwargs: dict, act: Actor) -> None:
     """GIFs of the first ``--videos`` evaluation episodes from the left head camera."""
     from PIL import Image
 
     env = gym.make(f"gazegoal:GazeGoal-{args.task}", render_mode="rgb_array", image_size=(240, 135), **env_kwargs)
     for i in tqdm(range(args.videos), desc="videos", unit="episode"):
         obs, _ = env.reset(seed=episode_seed(args.seed, i))
+        act.reset()
         frames, done = [env.render()], False
         while not done:
             obs, _, terminated, truncated, info = env.step(act({k: v[None] for k, v in obs.items()})[0])
@@ -357,7 +409,7 @@ def main():
     train, valid = ensure_split(path, args.valid_fraction)
     # a run is one trained policy, named by what shapes it; each evaluation of it has a folder inside
     data = data_digest(path, train, valid)
-    params = {k: v for k, v in asdict(args).items() if k not in EVALUATION + UNUSED} | {"data": data}
+    params = run_params(args) | {"data": data}
     if args.goals == "gaze":  # a dataset segmented again (other parameters) trains a new policy
         params["segmentation"] = segmentation
     run = Path(args.out) / f"{args.task}-{args.goals}-s{args.seed}-{digest(params)}"
@@ -369,6 +421,7 @@ def main():
     inner_space = probe.unwrapped.observation_space
     goal_space = probe.get_wrapper_attr("space")
     gripper_dims = list(probe.unwrapped.gripper_dims)
+    action_dim = probe.action_space.shape[0]
 
     # ---- training: maximum likelihood of the demonstrated actions
     policy_file = run / "policy.zip"
@@ -378,10 +431,11 @@ def main():
         embed = None
         if args.goal_images == "clip":
             embed = ClipFeatures(args.clip_pretrained).embed
-        x_train, y_train = relabel(path, train, args.goals, args.horizon, inner_space, goal_space, args.goal_images, embed)
-        x_valid, y_valid = relabel(path, valid, args.goals, args.horizon, inner_space, goal_space, args.goal_images, embed)
+        scheme = (args.goals, args.horizon, inner_space, goal_space, args.goal_images, embed, args.chunk)
+        x_train, y_train = relabel(path, train, *scheme)
+        x_valid, y_valid = relabel(path, valid, *scheme)
         policy = MultiInputActorCriticPolicy(
-            probe.observation_space, probe.action_space, lambda _: args.lr, net_arch=[256, 256],
+            probe.observation_space, chunk_space(probe.action_space, args.chunk), lambda _: args.lr, net_arch=[256, 256],
             features_extractor_class=NormalizedExtractor,
             features_extractor_kwargs={"stats": observation_stats({k: v for k, v in x_train.items() if v.dtype != torch.uint8})},
         )
@@ -425,7 +479,7 @@ def main():
     probe.close()
 
     # ---- evaluation: rollouts in simulation on unseen initial states
-    act = actor(policy, gripper_dims, args.binary_gripper)
+    act = Actor(policy, action_dim, gripper_dims, args.binary_gripper)
     metrics_file = evaluation / "metrics.json"
     if args.videos and not list(evaluation.glob("rollout_*.gif")):
         save_videos(evaluation, args, env_kwargs, act)

@@ -30,6 +30,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 from bc import Args as BCArgs
+from bc import parse_args as parse_bc_args
 
 HERE = Path(__file__).resolve().parent
 
@@ -43,6 +44,7 @@ class Args:
     settings: str = "all"  # comma-separated names from SETTINGS (spaces and '=' dropped: fixedH10)
     seeds: int = 3
     epochs: int = 100
+    chunk: int = BCArgs.chunk  # actions the policy predicts per step (ACT's action chunks)
     eval_episodes: int = 20
     max_steps: int = 0  # episode step limit; 0: the task's registered limit
     goal_source: str = "demo"  # demo goals isolate the goal scheme from the sub-goal predictor
@@ -84,18 +86,24 @@ def key(name: str) -> str:
     return name.replace(" ", "").replace("=", "")
 
 
+# bc.py flags that change neither a policy nor its evaluation
+IRRELEVANT = ("workers", "videos", "tensorboard", "out")
+
+
 def bc(args: Args, dataset: Path, flags: list[str], seed: int, out: Path) -> dict:
-    command = [sys.executable, str(HERE / "bc.py"), "--task", args.task, "--dataset", str(dataset),
-               "--demos", str(args.demos), "--action-noise", str(args.action_noise), "--seed", str(seed), "--epochs", str(args.epochs),
-               "--eval-episodes", str(args.eval_episodes), "--max-steps", str(args.max_steps), "--goal-source", args.goal_source,
-               "--goal-slack", str(args.goal_slack), "--workers", str(args.workers), "--out", str(out), *flags]
-    subprocess.run(command, check=True, env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
-    horizon = int(dict(zip(flags, flags[1:])).get("--horizon", BCArgs.horizon))
-    asked = {"dataset": str(dataset), "seed": seed, "epochs": args.epochs, "eval_episodes": args.eval_episodes,
-             "max_steps": args.max_steps, "goal_source": args.goal_source, "goal_slack": args.goal_slack, "goals": flags[1], "horizon": horizon}
+    flags = ["--task", args.task, "--dataset", str(dataset), "--demos", str(args.demos), "--action-noise",
+             str(args.action_noise), "--seed", str(seed), "--epochs", str(args.epochs), "--chunk", str(args.chunk),
+             "--eval-episodes", str(args.eval_episodes), "--max-steps", str(args.max_steps), "--goal-source", args.goal_source,
+             "--goal-slack", str(args.goal_slack), "--workers", str(args.workers), "--out", str(out), *flags]
+    subprocess.run([sys.executable, str(HERE / "bc.py"), *flags], check=True,
+                   env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
+    # the evaluation is found by the arguments bc.py parsed from these flags; an older run's
+    # metrics lack flags added since, which it ran at their defaults
+    asked = {k: v for k, v in asdict(parse_bc_args(flags)).items() if k not in IRRELEVANT}
     for metrics_file in out.glob("*/eval-*/metrics.json"):  # the folder may also hold runs of other configurations
         metrics = json.loads(metrics_file.read_text())
-        if all(metrics["args"][k] == v for k, v in asked.items()):
+        ran = asdict(BCArgs()) | metrics["args"]
+        if all(ran[k] == v for k, v in asked.items()):
             return metrics
     raise RuntimeError(f"bc.py finished but no run in {out} has the metrics of {asked}")
 
@@ -168,7 +176,7 @@ def write_results(rows: list[dict], out: Path, args: Args) -> None:
     with h5py.File(args.dataset, "r") as f:
         n_demos = len([k for k in f["data"] if k.startswith("demo_")])
     lines = [f"{args.task}, {n_demos} demos, {args.seeds} seed(s) x {args.eval_episodes} episodes, "
-             f"goal source {args.goal_source}, goal slack {args.goal_slack}", "",
+             f"goal source {args.goal_source}, goal slack {args.goal_slack}, action chunk {args.chunk}", "",
              "| setting | success | 95 % CI | per seed | sub-goals reached | sub-tasks done (physics) |",
              "|---|---|---|---|---|---|"]
     lines += [f"| {s['setting']} | {s['success']}/{s['episodes']} | {s['low']:.2f}-{s['high']:.2f} | {s['per_seed']} | "

@@ -32,7 +32,7 @@ import torch
 from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 from tqdm import tqdm
 
-from bc import Args, actor, ensure_split, episode_seed, eval_env_kwargs
+from bc import Actor, Args, ensure_split, episode_seed, eval_env_kwargs
 
 FALLEN = np.deg2rad(60)
 
@@ -74,10 +74,11 @@ def main():
     task = env.unwrapped.task
     gripper_dims = list(env.unwrapped.gripper_dims)
     left_gripper = gripper_dims[1]
-    act = actor(policy, gripper_dims, args.binary_gripper)
+    act = Actor(policy, env.action_space.shape[0], gripper_dims, args.binary_gripper)
     rows = []
     for i in tqdm(range(episodes), desc="replay", unit="episode"):
         obs, _ = env.reset(seed=episode_seed(args.seed, i))
+        act.reset()
         trace, done, close = [], False, None
         while not done:
             action = act({k: v[None] for k, v in obs.items()})[0]

@@ -21,7 +21,7 @@ import torch
 from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "train"))
-from bc import evaluate, nll  # noqa: E402
+from bc import Actor, evaluate, nll  # noqa: E402
 
 from gazegoal.policies import NormalizedExtractor, observation_stats  # noqa: E402
 
@@ -98,10 +98,7 @@ def main():
                                          net_arch=[256, 256])
     probe.close()
 
-    def act(obs):
-        with torch.no_grad():
-            return policy.predict(obs, deterministic=True)[0]
-
+    act = Actor(policy, ACT, binary_gripper=False)
     rates = {}
     for workers in (1, 2):
         t0 = time.perf_counter()
