@@ -74,8 +74,9 @@ def test_bc_with_stereo_image_goals(data, tmp_path):
         (["--goals", "fixed", "--horizon", "0"], "horizon >= 1"),
         (["--goal-source", "oracle"], "--goal-source must be demo or learned"),
         (["--goal-images", "stereo"], "--goal-images needs --goal-source demo"),
-        (["--goal-slack", "-1"], "--goal-slack >= 0"),
+        (["--goal-slack", "-1"], "--goal-slack and --goal-noise >= 0"),
         (["--chunk", "0"], "and --chunk must be >= 1"),
+        (["--goal-noise", "-0.1"], "and --goal-noise >= 0"),
     ],
 )
 def test_bc_bad_flags(flags, message):
@@ -224,8 +225,8 @@ def test_bc_trains_and_rolls_out_a_policy_of_action_chunks(data, tmp_path):
 
     out = tmp_path / "runs"
     flags = ["--goals", "fixed", "--goal-source", "demo", "--dataset", str(data), "--epochs", "2",
-             "--eval-episodes", "2", "--max-steps", "12", "--workers", "2", "--out", str(out)]
-    chunked = bc(*flags, "--chunk", "4")
+             "--eval-episodes", "2", "--max-steps", "12", "--workers", "1", "--out", str(out)]
+    chunked = bc(*flags, "--chunk", "4", "--goal-noise", "0.5")
     assert chunked.returncode == 0, chunked.stderr[-2000:]
     assert bc(*flags).returncode == 0
     runs = {json.loads(m.read_text())["args"]["chunk"]: m.parent.parent for m in out.glob("*/eval-*/metrics.json")}
@@ -233,4 +234,12 @@ def test_bc_trains_and_rolls_out_a_policy_of_action_chunks(data, tmp_path):
     sizes = {k: MultiInputActorCriticPolicy.load(run / "policy.zip").action_space.shape[0] for k, run in runs.items()}
     assert sizes[4] == 4 * sizes[1] == 4 * 14
     metrics = json.loads(next(runs[4].glob("eval-*/metrics.json")).read_text())
-    assert metrics["episodes"] == 2 and metrics["mean_length"] == 12
+    assert metrics["episodes"] == 2 and metrics["mean_length"] == 12 and metrics["args"]["goal_noise"] == 0.5
+
+
+def test_flags_added_later_name_a_run_only_away_from_their_default():
+    sys.path.insert(0, str(ROOT / "train"))
+    from bc import ADDED, Args, run_params
+
+    assert not set(ADDED) & set(run_params(Args())), "a run trained before the flags existed keeps its name"
+    assert run_params(Args(chunk=10, goal_noise=0.5)) == run_params(Args()) | {"chunk": 10, "goal_noise": 0.5}

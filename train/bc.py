@@ -60,6 +60,7 @@ class Args:
     batch_size: int = 256
     lr: float = 1e-3
     chunk: int = 1  # actions predicted per step (ACT's action chunks); rollouts average their overlap
+    goal_noise: float = 0.0  # std of Gaussian noise added to training goals, in the goals' own stds
     valid_fraction: float = 0.2
     eval_episodes: int = 50
     max_steps: int = 0  # episode step limit; 0: the task's registered limit
@@ -101,8 +102,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
             import tensorboard  # noqa: F401
         except ImportError:
             parser.error("--tensorboard needs the tensorboard package: pip install -e '.[tb]'")
-    if min(args.epochs, args.workers, args.chunk) < 1 or args.eval_episodes < 0 or args.goal_slack < 0:
-        parser.error("--epochs, --workers and --chunk must be >= 1, --eval-episodes and --goal-slack >= 0")
+    if min(args.epochs, args.workers, args.chunk) < 1 or min(args.eval_episodes, args.goal_slack, args.goal_noise) < 0:
+        parser.error("--epochs, --workers and --chunk must be >= 1, --eval-episodes, --goal-slack and --goal-noise >= 0")
     return args
 
 
@@ -117,7 +118,7 @@ EVALUATION = ("goal_source", "goal_slack", "eval_episodes", "max_steps", "binary
 UNUSED = ("workers", "videos", "tensorboard", "out", "dataset", "demos", "action_noise")
 # flags added after runs were first named enter a run's name only away from their default, so a
 # run trained before the flag existed keeps its name
-ADDED = {"chunk": 1}
+ADDED = {"chunk": 1, "goal_noise": 0.0}
 
 
 def run_params(args: Args) -> dict:
@@ -440,6 +441,7 @@ def main():
             features_extractor_kwargs={"stats": observation_stats({k: v for k, v in x_train.items() if v.dtype != torch.uint8})},
         )
         optimizer = torch.optim.Adam(policy.parameters(), lr=args.lr)
+        goal_std = policy.features_extractor.std_desired_goal  # the std the policy standardises goals by
         generator = torch.Generator().manual_seed(args.seed)
         log = []
         writer = None
@@ -453,7 +455,11 @@ def main():
             losses = []
             for start in range(0, len(order), args.batch_size):
                 idx = order[start : start + args.batch_size]
-                loss = nll(policy, {k: v[idx] for k, v in x_train.items()}, y_train[idx])
+                batch = {k: v[idx] for k, v in x_train.items()}
+                if args.goal_noise:  # blurs a goal that would otherwise name its training demo
+                    noise = torch.randn(batch["desired_goal"].shape, generator=generator)
+                    batch["desired_goal"] = batch["desired_goal"] + args.goal_noise * goal_std * noise
+                loss = nll(policy, batch, y_train[idx])
                 optimizer.zero_grad()
                 loss.backward()
                 optimizer.step()

@@ -45,6 +45,7 @@ class Args:
     seeds: int = 3
     epochs: int = 100
     chunk: int = BCArgs.chunk  # actions the policy predicts per step (ACT's action chunks)
+    goal_noise: float = BCArgs.goal_noise  # training-goal noise, in the goals' stds
     eval_episodes: int = 20
     max_steps: int = 0  # episode step limit; 0: the task's registered limit
     goal_source: str = "demo"  # demo goals isolate the goal scheme from the sub-goal predictor
@@ -93,6 +94,7 @@ IRRELEVANT = ("workers", "videos", "tensorboard", "out")
 def bc(args: Args, dataset: Path, flags: list[str], seed: int, out: Path) -> dict:
     flags = ["--task", args.task, "--dataset", str(dataset), "--demos", str(args.demos), "--action-noise",
              str(args.action_noise), "--seed", str(seed), "--epochs", str(args.epochs), "--chunk", str(args.chunk),
+             "--goal-noise", str(args.goal_noise),
              "--eval-episodes", str(args.eval_episodes), "--max-steps", str(args.max_steps), "--goal-source", args.goal_source,
              "--goal-slack", str(args.goal_slack), "--workers", str(args.workers), "--out", str(out), *flags]
     subprocess.run([sys.executable, str(HERE / "bc.py"), *flags], check=True,
@@ -176,7 +178,8 @@ def write_results(rows: list[dict], out: Path, args: Args) -> None:
     with h5py.File(args.dataset, "r") as f:
         n_demos = len([k for k in f["data"] if k.startswith("demo_")])
     lines = [f"{args.task}, {n_demos} demos, {args.seeds} seed(s) x {args.eval_episodes} episodes, "
-             f"goal source {args.goal_source}, goal slack {args.goal_slack}, action chunk {args.chunk}", "",
+             f"goal source {args.goal_source}, goal slack {args.goal_slack}, action chunk {args.chunk}, "
+             f"goal noise {args.goal_noise}", "",
              "| setting | success | 95 % CI | per seed | sub-goals reached | sub-tasks done (physics) |",
              "|---|---|---|---|---|---|"]
     lines += [f"| {s['setting']} | {s['success']}/{s['episodes']} | {s['low']:.2f}-{s['high']:.2f} | {s['per_seed']} | "
