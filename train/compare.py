@@ -29,6 +29,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+from bc import ADDED
 from bc import Args as BCArgs
 from bc import parse_args as parse_bc_args
 
@@ -100,11 +101,11 @@ def bc(args: Args, dataset: Path, flags: list[str], seed: int, out: Path) -> dic
     subprocess.run([sys.executable, str(HERE / "bc.py"), *flags], check=True,
                    env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
     # the evaluation is found by the arguments bc.py parsed from these flags; an older run's
-    # metrics lack flags added since, which it ran at their defaults
+    # metrics lack the flags added since, which it ran as their ADDED values
     asked = {k: v for k, v in asdict(parse_bc_args(flags)).items() if k not in IRRELEVANT}
     for metrics_file in out.glob("*/eval-*/metrics.json"):  # the folder may also hold runs of other configurations
         metrics = json.loads(metrics_file.read_text())
-        ran = asdict(BCArgs()) | metrics["args"]
+        ran = ADDED | metrics["args"]
         if all(ran[k] == v for k, v in asked.items()):
             return metrics
     raise RuntimeError(f"bc.py finished but no run in {out} has the metrics of {asked}")
