@@ -114,8 +114,10 @@ def episode_seed(seed: int, episode: int) -> int:
 
 # flags that change the rollouts but not the policy: an evaluation of its own in the run's folder
 EVALUATION = ("goal_source", "goal_slack", "eval_episodes", "max_steps", "binary_gripper")
-# flags that change neither, or only through the demos (which the run's data fingerprint covers)
-UNUSED = ("workers", "videos", "tensorboard", "out", "dataset", "demos", "action_noise")
+# flags that change neither the policy nor its rollouts
+IRRELEVANT = ("workers", "videos", "tensorboard", "out")
+# those, and flags that change the policy only through the demos (which the run's data fingerprint covers)
+UNUSED = IRRELEVANT + ("dataset", "demos", "action_noise")
 # flags added after runs were first named enter a run's name only away from their default, so a
 # run trained before the flag existed keeps its name
 ADDED = {"chunk": 1, "goal_noise": 0.0}

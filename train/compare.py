@@ -29,7 +29,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-from bc import ADDED
+from bc import ADDED, IRRELEVANT
 from bc import Args as BCArgs
 from bc import parse_args as parse_bc_args
 
@@ -86,10 +86,6 @@ def parse_args() -> Args:
 
 def key(name: str) -> str:
     return name.replace(" ", "").replace("=", "")
-
-
-# bc.py flags that change neither a policy nor its evaluation
-IRRELEVANT = ("workers", "videos", "tensorboard", "out")
 
 
 def bc(args: Args, dataset: Path, flags: list[str], seed: int, out: Path) -> dict:
