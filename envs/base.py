@@ -27,6 +27,8 @@ from robosuite.models.arenas import TableArena
 from robosuite.models.tasks import ManipulationTask
 from robosuite.utils.observables import Observable
 
+from .control import DEFAULT_LOOP, ControlLoop, check_loop
+
 CAMERAS = ("head_left", "head_right")
 NOMINAL_FRAME = (1280, 720)  # (width, height) of the HMD frame in which gaze is expressed
 CONTROL_FREQ = 10
@@ -81,6 +83,9 @@ class DualArmTask(TwoArmEnv):
         render_images: create the offscreen renderer (needed for :meth:`render_stereo`).
         horizon: maximum number of 10 Hz control steps per episode.
         seed: seed of the environment's random generator (object placement).
+        control_loop: what runs the physics substeps of a control step (:mod:`envs.control`):
+            ``"lean"`` (bit-identical to robosuite's, several times faster), ``"fast"`` (compiled
+            torques, equal to rounding) or ``"stock"`` (robosuite's own loop).
     """
 
     table_full_size = (0.8, 1.0, 0.05)
@@ -92,8 +97,11 @@ class DualArmTask(TwoArmEnv):
         render_images: bool = False,
         horizon: int = 600,
         seed: int | None = None,
+        control_loop: str = DEFAULT_LOOP,
         **kwargs,
     ):
+        self.control_loop = check_loop(control_loop)
+        self._loop: ControlLoop | None = None
         width, height = image_size
         if width < 8 or height < 8:
             raise ValueError(f"image_size must be at least 8x8 pixels, got {width}x{height}")
@@ -154,6 +162,21 @@ class DualArmTask(TwoArmEnv):
 
     def start_episode(self) -> None:
         """Called after every reset (or restored initial state): record what success compares to."""
+
+    # ---------------------------------------------------------------- stepping
+    def step(self, action):
+        """robosuite's ``step``, with the substeps run by this task's control loop."""
+        if self.control_loop == "stock" or self.has_renderer:
+            return super().step(action)
+        if self.done:
+            raise ValueError("executing action in terminated episode")
+        if self._loop is None or self._loop.data is not self.sim.data._data:
+            self._loop = ControlLoop(self, self.control_loop)  # a hard reset makes a new simulation
+        self.timestep += 1
+        self._loop.run(action)
+        self.cur_time += self.control_timestep
+        reward, done, info = self._post_action(action)
+        return self._get_observations(), reward, done, info
 
     # ---------------------------------------------------------------- scene
     def _load_model(self):
