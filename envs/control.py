@@ -32,6 +32,7 @@ from robosuite.utils.control_utils import nullspace_torques, opspace_matrices, o
 
 LOOPS = ("lean", "fast", "stock")
 DEFAULT_LOOP = "lean"
+EXACT_LOOPS = ("lean", "stock")  # the loops that give robosuite's trajectories bit for bit
 
 
 def check_loop(name: str) -> str:

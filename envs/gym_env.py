@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 
 from .base import GRIPPER_DIMS
+from .control import DEFAULT_LOOP
 from .recorder import make_task
 
 
@@ -26,11 +27,13 @@ class TaskEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, task: str = "OpenCap", image_size=(320, 180), render_mode: str | None = None):
+    def __init__(self, task: str = "OpenCap", image_size=(320, 180), render_mode: str | None = None,
+                 control_loop: str = DEFAULT_LOOP):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.task_name, self.render_mode = task, render_mode
-        self.task = make_task(task, image_size=tuple(image_size), render_images=render_mode is not None)
+        self.task = make_task(task, image_size=tuple(image_size), render_images=render_mode is not None,
+                              control_loop=control_loop)
         self.task.reset()
         obs = self._observe()
         self.observation_space = gym.spaces.Dict(

@@ -29,6 +29,7 @@ from tqdm import tqdm
 from gazegoal.dataset import demo_keys, write_demo
 
 from .base import CONTROL_FREQ, NOMINAL_FRAME
+from .control import DEFAULT_LOOP, EXACT_LOOPS
 from .expert import Expert
 from .oracle import GazeOracle, OperatorProfile
 from .moveflask import MoveFlask
@@ -127,10 +128,11 @@ _WORKER_ENVS: dict = {}  # per process: (task, image size) -> environment, reuse
 
 
 def _worker_attempt(args) -> Attempt:
-    task, seed, profile, image_size, action_noise = args
-    key = (task, image_size)
+    task, seed, profile, image_size, action_noise, control_loop = args
+    key = (task, image_size, control_loop)
     if key not in _WORKER_ENVS:
-        _WORKER_ENVS[key] = make_task(task, image_size=image_size or (320, 180), render_images=image_size is not None)
+        _WORKER_ENVS[key] = make_task(task, image_size=image_size or (320, 180), render_images=image_size is not None,
+                                      control_loop=control_loop)
     try:
         return run_episode(_WORKER_ENVS[key], seed, profile, images=image_size is not None, action_noise=action_noise)
     except Exception as exc:  # a MuJoCo error is a failed attempt, not a failed collection
@@ -155,8 +157,17 @@ def collect(
     resume: bool = False,
     profile: OperatorProfile | None = None,
     action_noise: float = 0.0,
+    control_loop: str = DEFAULT_LOOP,
 ) -> dict:
-    """Collect ``demos`` successful demonstrations into ``out``; returns a summary."""
+    """Collect ``demos`` successful demonstrations into ``out``; returns a summary.
+
+    ``control_loop`` is one of the loops that reproduce robosuite's trajectories bit for bit
+    (:data:`~envs.control.EXACT_LOOPS`), so a dataset depends on its seeds alone, never on how fast
+    it was simulated.
+    """
+    if control_loop not in EXACT_LOOPS:
+        raise ValueError(f"control_loop: expected one of {', '.join(EXACT_LOOPS)} (datasets are recorded "
+                         f"with robosuite's own torques), got {control_loop!r}")
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}; known tasks: {', '.join(sorted(TASKS))}")
     if demos < 1:
@@ -199,7 +210,7 @@ def collect(
         try:
             while len(done) < demos:
                 batch = list(range(next_seed, next_seed + max(workers, demos - len(done))))
-                jobs = [(task, s, profile, image_size, action_noise) for s in batch]
+                jobs = [(task, s, profile, image_size, action_noise, control_loop) for s in batch]
                 results = pool.map(_worker_attempt, jobs) if pool else map(_worker_attempt, jobs)
                 for attempt in results:
                     next_seed = attempt.seed + 1

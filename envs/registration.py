@@ -13,6 +13,7 @@ from gazegoal.dataset import attach_goal_images, load_episodes
 from gazegoal.goals import GoalSpace, check_scheme
 from gazegoal.wrappers import DemoGoals, DemoStarts, LearnedGoals, SubgoalWrapper
 
+from .control import DEFAULT_LOOP
 from .gym_env import TaskEnv
 
 SOURCES = ("demo", "learned")
@@ -30,12 +31,14 @@ def make_env(
     slack: int = 10,
     goal_images: str | None = None,
     clip_pretrained: str | None = None,
+    control_loop: str = DEFAULT_LOOP,
 ):
     """A goal-conditioned task; ``demos`` picks the dataset's demos a source uses (default all).
 
     ``goal_images`` (``stereo`` or ``clip``, with ``clip_pretrained`` an open_clip tag, a
     checkpoint path or None for random weights) adds the goal frame's image to the observation;
-    only demo goals have frames to show.
+    only demo goals have frames to show. ``control_loop`` picks what runs the physics substeps
+    (:mod:`gazegoal.envs.control`).
     """
     check_scheme(goals, horizon)
     if goal_source not in SOURCES:
@@ -46,7 +49,7 @@ def make_env(
     if goal_images == "clip":
         # open_clip must be imported before MuJoCo opens an EGL context (it segfaults after)
         from gazegoal.features import ClipFeatures
-    base = TaskEnv(task, image_size=image_size, render_mode=render_mode)
+    base = TaskEnv(task, image_size=image_size, render_mode=render_mode, control_loop=control_loop)
     space = GoalSpace.from_spec(base.goal_spec)
     source = None
     if goals == "none" and dataset is not None and goal_source == "demo":
