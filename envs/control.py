@@ -219,7 +219,7 @@ class ControlLoop:
             wrench = np.concatenate([np.dot(lambda_pos, desired_force), np.dot(lambda_ori, desired_torque)])
             torques = np.dot(J_full.T, wrench) + data.qfrc_bias.take(arm.qvel_index)
             torques += nullspace_torques(mass_matrix, nullspace_matrix, c.initial_joint, joint_pos, joint_vel)
-            data.ctrl[arm.actuators] = np.clip(torques, arm.low, arm.high)
+            data.ctrl[arm.actuators] = np.minimum(np.maximum(torques, arm.low), arm.high)  # np.clip's values
 
 
 JOINT_KP = 10.0  # robosuite's nullspace_torques default: the posture the redundant joints hold

@@ -64,6 +64,7 @@ class Args:
     valid_fraction: float = 0.2
     eval_episodes: int = 50
     max_steps: int = 0  # episode step limit; 0: the task's registered limit
+    control_loop: str = "lean"  # physics substeps: lean (robosuite's torques bit for bit) | fast (compiled, equal to rounding) | stock
     workers: int = 2
     binary_gripper: bool = True  # the demos' gripper commands are +-1: threshold the cloned mean at 0
     goal_images: str = "none"  # none | stereo | clip (the goal frame's image as an extra input)
@@ -92,6 +93,10 @@ def parse_args(argv: list[str] | None = None) -> Args:
         parser.error(str(exc))
     if args.goal_source not in ("demo", "learned"):
         parser.error(f"--goal-source must be demo or learned, got {args.goal_source!r}")
+    from gazegoal.envs.control import LOOPS
+
+    if args.control_loop not in LOOPS:
+        parser.error(f"--control-loop must be one of {', '.join(LOOPS)}, got {args.control_loop!r}")
     if args.goal_images not in ("none", *GOAL_IMAGES):
         parser.error(f"--goal-images must be none, {' or '.join(GOAL_IMAGES)}, got {args.goal_images!r}")
     if args.goal_images != "none" and (args.goal_source != "demo" or args.goals == "none"):
@@ -113,19 +118,23 @@ def episode_seed(seed: int, episode: int) -> int:
 
 
 # flags that change the rollouts but not the policy: an evaluation of its own in the run's folder
-EVALUATION = ("goal_source", "goal_slack", "eval_episodes", "max_steps", "binary_gripper")
+EVALUATION = ("goal_source", "goal_slack", "eval_episodes", "max_steps", "binary_gripper", "control_loop")
 # flags that change neither the policy nor its rollouts
 IRRELEVANT = ("workers", "videos", "tensorboard", "out")
 # those, and flags that change the policy only through the demos (which the run's data fingerprint covers)
 UNUSED = IRRELEVANT + ("dataset", "demos", "action_noise")
 # flags added after runs were first named enter a run's name only away from their default, so a
 # run trained before the flag existed keeps its name
-ADDED = {"chunk": 1, "goal_noise": 0.0}
+ADDED = {"chunk": 1, "goal_noise": 0.0, "control_loop": "lean"}
 
 
 def run_params(args: Args) -> dict:
     return {k: v for k, v in asdict(args).items()
             if k not in EVALUATION + UNUSED and not (k in ADDED and v == ADDED[k])}
+
+
+def evaluation_params(args: Args) -> dict:
+    return {k: getattr(args, k) for k in EVALUATION if not (k in ADDED and getattr(args, k) == ADDED[k])}
 
 
 def digest(params: dict) -> str:
@@ -279,7 +288,8 @@ def eval_env_kwargs(args: Args, train: list[str], valid: list[str]) -> dict:
     """``gym.make`` keywords of the evaluation env: goals of held-out demos, or a predictor fitted
     on the training demos."""
     kwargs = dict(goals=args.goals, goal_source=args.goal_source, dataset=args.dataset, horizon=args.horizon,
-                  demos=valid if args.goal_source == "demo" else train, slack=args.goal_slack)
+                  demos=valid if args.goal_source == "demo" else train, slack=args.goal_slack,
+                  control_loop=args.control_loop)
     if args.max_steps:
         kwargs["max_episode_steps"] = args.max_steps
     if args.goal_images != "none":
@@ -416,7 +426,7 @@ def main():
     if args.goals == "gaze":  # a dataset segmented again (other parameters) trains a new policy
         params["segmentation"] = segmentation
     run = Path(args.out) / f"{args.task}-{args.goals}-s{args.seed}-{digest(params)}"
-    evaluation = run / f"eval-{args.goal_source}-{digest({k: getattr(args, k) for k in EVALUATION})}"
+    evaluation = run / f"eval-{args.goal_source}-{digest(evaluation_params(args))}"
     evaluation.mkdir(parents=True, exist_ok=True)
 
     env_kwargs = eval_env_kwargs(args, train, valid)

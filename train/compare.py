@@ -51,6 +51,7 @@ class Args:
     max_steps: int = 0  # episode step limit; 0: the task's registered limit
     goal_source: str = "demo"  # demo goals isolate the goal scheme from the sub-goal predictor
     goal_slack: int = BCArgs.goal_slack  # steps past a sub-goal's segment length before the next
+    control_loop: str = BCArgs.control_loop  # lean | fast | stock (bc.py --control-loop)
     workers: int = 2
     out: str = ""  # results; default: runs/compare-<task>
     runs: str = ""  # bc.py runs and segmented copies; default: --out
@@ -93,7 +94,7 @@ def bc(args: Args, dataset: Path, flags: list[str], seed: int, out: Path) -> dic
              str(args.action_noise), "--seed", str(seed), "--epochs", str(args.epochs), "--chunk", str(args.chunk),
              "--goal-noise", str(args.goal_noise),
              "--eval-episodes", str(args.eval_episodes), "--max-steps", str(args.max_steps), "--goal-source", args.goal_source,
-             "--goal-slack", str(args.goal_slack), "--workers", str(args.workers), "--out", str(out), *flags]
+             "--goal-slack", str(args.goal_slack), "--control-loop", args.control_loop, "--workers", str(args.workers), "--out", str(out), *flags]
     subprocess.run([sys.executable, str(HERE / "bc.py"), *flags], check=True,
                    env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
     # the evaluation is found by the arguments bc.py parsed from these flags; an older run's

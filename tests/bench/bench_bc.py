@@ -7,7 +7,8 @@
    with a learned state-independent std) on the same tensors, in this process, with 2 torch
    threads and with 1 (what bc.py uses);
 2. evaluation episodes/min through train/bc.py's ``evaluate`` (vector env of registered ids,
-   goals none, random-weight policy) with 1 and 2 workers.
+   goals none, random-weight policy) with 1 and 2 workers, for each control loop (robosuite's
+   stock loop, the lean and the fast one), in this process, against the stock loop.
 """
 
 import argparse
@@ -23,6 +24,7 @@ from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "train"))
 from bc import Actor, evaluate, nll  # noqa: E402
 
+from gazegoal.envs.control import LOOPS  # noqa: E402
 from gazegoal.policies import NormalizedExtractor, observation_stats  # noqa: E402
 
 OBS, GOAL, ACT = 49, 16, 14  # OpenCap's sizes
@@ -99,13 +101,14 @@ def main():
     probe.close()
 
     act = Actor(policy, ACT, binary_gripper=False)
-    rates = {}
     for workers in (1, 2):
-        t0 = time.perf_counter()
-        evaluate("OpenCap", {"max_episode_steps": args.max_steps}, act, args.episodes, workers)
-        rates[workers] = args.episodes / (time.perf_counter() - t0) * 60
-    print(f"evaluation ({args.max_steps}-step episodes): {rates[1]:.1f} episodes/min with 1 worker, "
-          f"{rates[2]:.1f} with 2 (x{rates[2] / rates[1]:.2f})")
+        rates = {}
+        for loop in LOOPS:
+            t0 = time.perf_counter()
+            evaluate("OpenCap", {"max_episode_steps": args.max_steps, "control_loop": loop}, act, args.episodes, workers)
+            rates[loop] = args.episodes / (time.perf_counter() - t0) * 60
+        print(f"evaluation ({args.max_steps}-step episodes, {workers} worker(s)): " + ", ".join(
+            f"{loop} {rate:.1f} episodes/min (x{rate / rates['stock']:.2f})" for loop, rate in rates.items()), flush=True)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,105 @@
+"""The control loops against robosuite's own, on every task: the lean loop bit for bit, the fast
+loop's torques to rounding, and the expert still succeeding under the fast loop."""
+
+import numpy as np
+import pytest
+
+from gazegoal.envs.control import ControlLoop
+from gazegoal.envs.expert import Expert
+from gazegoal.envs.oracle import GazeOracle, OperatorProfile
+from gazegoal.envs.recorder import TASKS, collect, make_task, run_episode
+
+STEPS = 80  # control steps compared per task: reach, grasp and the first manipulation
+
+
+def expert_pair(task: str, seed: int):
+    """Two envs of ``task`` reset to the same scene, the stock loop's and the lean loop's, and
+    the expert (with its gaze oracle) planned on the first."""
+    envs = [make_task(task, control_loop=loop) for loop in ("stock", "lean")]
+    for env in envs:
+        env.rng = np.random.default_rng([seed, 0])
+        env.reset()
+        env.start_episode()
+    rng = np.random.default_rng([seed, 1])
+    oracle = GazeOracle(envs[0], envs[0].operator or OperatorProfile(), rng)
+    return envs, Expert(envs[0], envs[0].expert_plan(rng, oracle.reach_delays()))
+
+
+def fast_torques_relative_error(task: str, states, actions) -> float:
+    """Over recorded (state, action) pairs: max |fast - robosuite| / max |robosuite| torque."""
+    env = make_task(task, control_loop="stock")
+    env.reset()
+    loop = ControlLoop(env, "fast")
+    worst = 0.0
+    for state, action in zip(states, actions):
+        env.set_state(state)
+        env._pre_action(action, policy_step=True)  # robosuite's goals and torques on this state
+        reference = np.array(env.sim.data.ctrl[loop.kernel.actuators])
+        loop.kernel.set_goals(loop.arms)
+        loop.kernel.apply(loop.model, loop.data, loop.mass)
+        fast = env.sim.data.ctrl[loop.kernel.actuators]
+        worst = max(worst, float(np.abs(fast - reference).max() / np.abs(reference).max()))
+    return worst
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_lean_loop_is_robosuites_bit_for_bit_and_fast_torques_round_alike(task):
+    (stock, lean), expert = expert_pair(task, seed=2)
+    states, actions = [], []
+    for _ in range(STEPS):
+        action = expert.act()
+        states.append(stock.get_state())
+        actions.append(action)
+        obs_stock = stock.step(action)[0]
+        obs_lean = lean.step(action)[0]
+        np.testing.assert_array_equal(lean.get_state(), stock.get_state())
+        np.testing.assert_array_equal(lean.sim.data.ctrl, stock.sim.data.ctrl)
+        assert obs_lean.keys() == obs_stock.keys()
+        for key in obs_stock:  # robosuite's sampling instant included: the recorder stores these
+            np.testing.assert_array_equal(obs_lean[key], obs_stock[key], err_msg=key)
+    forced = [env._get_observations(force_update=True) for env in (stock, lean)]
+    for key in forced[0]:
+        np.testing.assert_array_equal(forced[1][key], forced[0][key], err_msg=key)
+    assert fast_torques_relative_error(task, states, actions) < 1e-10
+
+
+def test_lean_loop_falls_back_to_robosuites_observable_updates():
+    """Observables that do not share one clock (here: one sampled at 20 Hz) are updated at every
+    substep as robosuite does; the observations still match robosuite's."""
+    (stock, lean), expert = expert_pair("OpenCap", seed=4)
+    for env in (stock, lean):
+        env.modify_observable("robot0_eef_pos", "sampling_rate", 20)
+    for _ in range(5):
+        action = expert.act()
+        obs = [env.step(action)[0] for env in (stock, lean)]
+        for key in obs[0]:
+            np.testing.assert_array_equal(obs[1][key], obs[0][key], err_msg=key)
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_expert_succeeds_under_the_fast_loop(task):
+    env = make_task(task, control_loop="fast")
+    attempt = run_episode(env, 1, env.operator or OperatorProfile(), images=False)
+    assert attempt.success, attempt.reason
+
+
+def test_bad_loop_and_action_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="control_loop: expected one of lean, fast, stock, got 'quick'"):
+        make_task("OpenCap", control_loop="quick")
+    with pytest.raises(ValueError, match="datasets are recorded with robosuite's own torques"):
+        collect("OpenCap", demos=1, seed=0, out=tmp_path / "d.hdf5", control_loop="fast")
+    env = make_task("OpenCap")
+    env.reset()
+    with pytest.raises(ValueError, match=r"action: expected shape \(14,\), got \(13,\)"):
+        env.step(np.zeros(13))
+
+
+def test_unsupported_controller_is_refused():
+    from gazegoal.envs.base import controller_config
+
+    config = controller_config()
+    config["body_parts"]["right"]["interpolation"] = "linear"
+    env = make_task("OpenCap", controller_configs=config)
+    env.reset()
+    with pytest.raises(ValueError, match="supports OSC_POSE with fixed impedance"):
+        env.step(np.zeros(env.action_dim))
