@@ -145,15 +145,22 @@ class ControlLoop:
         self.env, self.mode = env, check_loop(mode)
         self.model, self.data = env.sim.model._model, env.sim.data._data
         self.robots = env.robots
-        self.arms = [ArmController(robot, arm) for robot in env.robots for arm in robot.arms]
-        self.grippers = [GripperController(robot, arm) for robot in env.robots for arm in robot.arms
-                         if robot.has_gripper[arm]]
         self.action_dim = env.action_dim
         nv = self.model.nv
         self.mass = np.ndarray(shape=(nv, nv), dtype=np.float64, order="C")
         self.jacp, self.jacr = np.zeros((3, nv)), np.zeros((3, nv))
         self.substeps = int(env.control_timestep / env.model_timestep)
-        self.kernel = FastOSC(self.arms, nv) if mode == "fast" else None
+        self._bound = None
+        self._bind()
+
+    def _bind(self) -> None:
+        """Read the robots' controllers; robosuite builds new ones at every reset."""
+        robots = self.robots
+        self.arms = [ArmController(robot, arm) for robot in robots for arm in robot.arms]
+        self.grippers = [GripperController(robot, arm) for robot in robots for arm in robot.arms
+                         if robot.has_gripper[arm]]
+        self.kernel = FastOSC(self.arms, self.model.nv) if self.mode == "fast" else None
+        self._bound = [robot.composite_controller for robot in robots]
 
     def run(self, action: np.ndarray) -> None:
         """The substeps of one control step; ``action`` is the policy's command for all robots."""
@@ -161,6 +168,8 @@ class ControlLoop:
         if action.shape != (self.action_dim,):
             raise ValueError(f"action: expected shape ({self.action_dim},), got {action.shape}")
         env, model, data = self.env, self.model, self.data
+        if any(robot.composite_controller is not bound for robot, bound in zip(self.robots, self._bound)):
+            self._bind()
         clock = ObservableClock(env)
         for i in range(self.substeps):
             mujoco.mj_step1(model, data)

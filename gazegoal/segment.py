@@ -29,9 +29,11 @@ The module knows nothing of simulators or neural networks: visual features arriv
 
 from __future__ import annotations
 
+import heapq
 from collections import Counter
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 
+import bottleneck as bn
 import numpy as np
 
 NOMINAL_WIDTH = 1280
@@ -63,6 +65,8 @@ class SegmenterConfig:
             raise ValueError(f"window_mode must be 'released' or 'paper', got {self.window_mode!r}")
         if self.theta_pos < 0 or self.theta_feat < 0:
             raise ValueError("thresholds must be non-negative")
+        if self.step <= 0:
+            raise ValueError(f"step must be positive, got {self.step}")
 
     @property
     def min_segment(self) -> int:
@@ -94,41 +98,41 @@ def prepare_gaze(gaze: np.ndarray, frame: tuple[int, int], name: str = "demo") -
     gaze = np.asarray(gaze, dtype=np.float64)
     if gaze.ndim != 2 or gaze.shape[1] != 4:
         raise ValueError(f"{name}: gaze must have shape (T, 4) [lx, ly, rx, ry], got {gaze.shape}")
-    valid = np.isfinite(gaze).all(axis=1)
+    finite = np.isfinite(gaze)
+    valid = finite[:, 0] & finite[:, 1] & finite[:, 2] & finite[:, 3]  # numpy reduces a 4-wide axis slowly
     if not valid.any():
         raise ValueError(f"{name}: every gaze sample is missing (NaN)")
     width, height = frame
     limits = np.array([width, height, width, height], dtype=np.float64)
     rounded = np.round(gaze)
-    outside = valid & ((rounded < 0) | (rounded > limits)).any(axis=1)
-    clipped = np.clip(rounded, 0, limits)
+    outside = (rounded < 0) | (rounded > limits)
+    clipped = np.minimum(np.maximum(rounded, 0), limits)  # np.clip's checks cost more than clipping
     clipped[~valid] = np.nan
-    return clipped, int(outside.sum())
+    if not outside.any():  # the usual case, without counting rows
+        return clipped, 0
+    return clipped, np.count_nonzero(valid & outside.any(axis=1))
 
 
 def median_filter(gaze: np.ndarray, window: int, mode: str = "released") -> np.ndarray:
     """Per-coordinate running median ignoring NaN; empty windows carry the last filtered value."""
     half_lo, half_hi = (window, window) if mode == "released" else (window // 2, window - window // 2)
     n = len(gaze)
+    # NaN padding truncates the windows at the ends: bottleneck's trailing median ignores NaN
     padded = np.full((n + half_lo + half_hi, gaze.shape[1]), np.nan)
     padded[half_lo : half_lo + n] = gaze
-    windows = np.lib.stride_tricks.sliding_window_view(padded, half_lo + half_hi + 1, axis=0)
-    empty = np.isnan(windows).all(axis=2)
-    with np.errstate(all="ignore"):
-        filtered = np.nanmedian(np.where(empty[..., None], 0.0, windows), axis=2)
-    filtered[empty] = np.nan
-    for t in range(n):  # carry forward (and back, for a leading gap) over empty windows
-        if np.isnan(filtered[t]).any():
-            filtered[t] = filtered[t - 1] if t > 0 else np.nan
-    first = np.flatnonzero(~np.isnan(filtered).any(axis=1))
-    filtered[: first[0]] = filtered[first[0]]
+    filtered = bn.move_median(padded, half_lo + half_hi + 1, min_count=1, axis=0)[half_lo + half_hi :]
+    if np.isnan(filtered).any():  # a gap longer than the window: empty windows carry the last row
+        complete = ~np.isnan(filtered).any(axis=1)
+        first = int(np.argmax(complete))  # a leading gap takes the first one
+        filtered = filtered[np.maximum.accumulate(np.where(complete, np.arange(n), first))]
     return filtered
 
 
 # ------------------------------------------------------------------------------------ scores
 def position_score(filtered: np.ndarray) -> np.ndarray:
+    step = filtered[1:] - filtered[:-1]
     score = np.zeros(len(filtered))
-    score[1:] = np.linalg.norm(np.diff(filtered, axis=0), axis=1)
+    score[1:] = np.sqrt((step * step).sum(axis=1))
     return score
 
 
@@ -146,36 +150,55 @@ def feature_score(left: np.ndarray, right: np.ndarray) -> np.ndarray:
 
 # ------------------------------------------------------------------------------------ detection
 def thin(candidates: np.ndarray, strength: np.ndarray, n: int, min_seg: int) -> np.ndarray:
-    """The released thinning of candidate steps into boundaries [0, ..., n]."""
+    """The released thinning of candidate steps into boundaries [0, ..., n].
+
+    ``strength`` is each candidate's combined score. A heap of (length, position) yields "the
+    shortest segment, first on ties" in O(log k) per merge instead of a scan of every segment;
+    entries of segments merged since they were pushed are skipped.
+    """
     bounds = [0, *candidates.tolist(), n]
-    while len(bounds) > 3:
-        lengths = np.diff(bounds)
-        k = int(np.argmin(lengths))
-        if lengths[k] >= min_seg:
+    score = [0.0, *strength.tolist(), 0.0]
+    last = len(bounds) - 1
+    nxt, prev = list(range(1, last + 2)), list(range(-1, last))
+    heap = [(bounds[i + 1] - bounds[i], i) for i in range(last)]
+    heapq.heapify(heap)
+    interior = last - 1
+    while interior > 1:
+        length, i = heapq.heappop(heap)
+        right = nxt[i]
+        if right > last or bounds[right] - bounds[i] != length:
+            continue  # merged since
+        if length >= min_seg:
             break
-        if k == 0:
-            del bounds[1]
-        elif k == len(lengths) - 1:
-            del bounds[-2]
+        if i == 0:
+            drop = right
+        elif right == last:
+            drop = i
         else:
-            left, right = bounds[k], bounds[k + 1]
-            del bounds[k if strength[left] <= strength[right] else k + 1]
-    return np.asarray(bounds, dtype=np.int64)
+            drop = i if score[i] <= score[right] else right
+        left, after = prev[drop], nxt[drop]
+        nxt[left], prev[after] = after, left
+        nxt[drop] = last + 1  # its segment is gone
+        interior -= 1
+        heapq.heappush(heap, (bounds[after] - bounds[left], left))
+    kept, i = [0], 0
+    while i != last:
+        i = nxt[i]
+        kept.append(bounds[i])
+    return np.asarray(kept, dtype=np.int64)
 
 
 def detect(
     s_pos: np.ndarray, s_feat: np.ndarray, theta_pos: float, theta_feat: float, config: SegmenterConfig
 ) -> np.ndarray:
     """Boundaries [0, b1, ..., T] at the given thresholds."""
-    n = len(s_pos)
-    passing = np.ones(n, dtype=bool)
-    if config.use_pos:
-        passing &= s_pos > theta_pos
-    if config.use_feat:
-        passing &= s_feat > theta_feat
-    passing[-1] = False
-    strength = theta_pos * s_pos + theta_feat * s_feat
-    return thin(np.flatnonzero(passing), strength, n, config.min_segment)
+    if config.use_pos and config.use_feat:
+        passing = (s_pos > theta_pos) & (s_feat > theta_feat)
+    else:
+        passing = s_pos > theta_pos if config.use_pos else s_feat > theta_feat
+    candidates = np.flatnonzero(passing[:-1])  # the last step never is one
+    strength = theta_pos * s_pos[candidates] + theta_feat * s_feat[candidates]
+    return thin(candidates, strength, len(s_pos), config.min_segment)
 
 
 def threshold_at(default: float, j: int, step: float) -> float:
@@ -196,11 +219,12 @@ class _Counter:
         self.s_pos, self.s_feat, self.config = s_pos, s_feat, config
         self.theta = (theta_pos, theta_feat)
         bound = config.max_iter + 2
-        last = np.full(len(s_pos), bound, dtype=np.int64)
+        offsets = []
         if config.use_pos:
-            last = np.minimum(last, self._last_offsets(s_pos, theta_pos, bound))
+            offsets.append(self._last_offsets(s_pos, theta_pos, bound))
         if config.use_feat:
-            last = np.minimum(last, self._last_offsets(s_feat, theta_feat, bound))
+            offsets.append(self._last_offsets(s_feat, theta_feat, bound))
+        last = np.minimum.reduce(offsets)
         last[-1] = -bound - 1  # the last step is never a boundary
         self._sorted_last = np.sort(last)
         self._by_key: dict[tuple, np.ndarray] = {}
@@ -213,20 +237,12 @@ class _Counter:
     def _last_offsets(self, scores: np.ndarray, default: float, bound: int) -> np.ndarray:
         """Per step, the largest j in [-bound, bound] with score > threshold_at(default, j), else -bound-1.
 
-        A closed-form estimate, then corrected with the very comparison ``detect`` makes, so
-        floating-point rounding cannot make the two disagree.
+        The thresholds rise with j, so a binary search in the table of all of them makes the very
+        comparison ``detect`` makes (NaN scores never pass).
         """
-        step = self.config.step
-        if default == 0:
-            return np.where(scores > 0, bound, -bound - 1)
-        j = np.clip(np.floor((scores / default - 1) / step), -bound, bound).astype(np.int64)
-        for _ in range(4):
-            up = (j < bound) & (scores > threshold_at(default, j + 1, step))
-            down = (j >= -bound) & ~(scores > threshold_at(default, j, step))
-            if not (up.any() or down.any()):
-                break
-            j = j + up - down
-        return j
+        table = threshold_at(default, np.arange(-bound, bound + 1), self.config.step)
+        last = np.searchsorted(table, scores, side="left") - (bound + 1)
+        return np.where(np.isnan(scores), -bound - 1, last)
 
     def thresholds(self, j: int) -> tuple[float, float]:
         return (threshold_at(self.theta[0], j, self.config.step), threshold_at(self.theta[1], j, self.config.step))
@@ -255,18 +271,23 @@ class _Counter:
 
 
 def refine(
-    s_pos: np.ndarray, s_feat: np.ndarray, target: int, config: SegmenterConfig, theta_pos: float
+    s_pos: np.ndarray, s_feat: np.ndarray, target: int, config: SegmenterConfig, theta_pos: float,
+    start: np.ndarray | None = None,
 ) -> Segmentation:
     """Algorithm 1 for one demo: walk both thresholds until the demo has ``target`` segments.
 
     The walk moves one offset per iteration, but between two offsets where the candidate set
     changes the count cannot change, so it jumps from change to change and counts the offsets it
     skipped. If the next set sends it straight back, the literal walk would oscillate until it
-    runs out of iterations: the demo is invalid at once.
+    runs out of iterations: the demo is invalid at once. ``start``: the boundaries at the default
+    thresholds, where already detected.
     """
+    if start is None:
+        start = detect(s_pos, s_feat, theta_pos, config.theta_feat, config)
+    if len(start) - 1 == target:  # already there: no walk, no counter to build
+        return Segmentation(start, theta_pos, config.theta_feat)
     counter = _Counter(s_pos, s_feat, theta_pos, config.theta_feat, config)
-    j, moves = 0, 0
-    bounds = counter.boundaries(j)
+    j, moves, bounds = 0, 0, start
     while True:
         count = len(bounds) - 1
         if count == target:
@@ -282,9 +303,8 @@ def refine(
         after = len(bounds) - 1
         if after != target and (-1 if after < target else 1) != direction:
             break
-    tp, tf = counter.thresholds(0)
     return Segmentation(
-        counter.boundaries(0), tp, tf, ok=False,
+        start, theta_pos, config.theta_feat, ok=False,
         reason=f"no thresholds within {config.max_iter} steps give {target} segments",
         iterations=config.max_iter,
     )
@@ -300,6 +320,8 @@ class Scores:
     s_feat: np.ndarray
     pos_scale: float  # theta_pos multiplier for this demo's frame (width / 1280, or 1)
     clipped: int = 0
+    # boundaries at default thresholds, by setting: fit, predict and a sweep's settings share them
+    _detected: dict = field(default_factory=dict, repr=False, compare=False)
 
 
 class GazeSegmenter:
@@ -350,7 +372,11 @@ class GazeSegmenter:
         return self.config.theta_pos * s.pos_scale
 
     def _detect_default(self, s: Scores) -> np.ndarray:
-        return detect(s.s_pos, s.s_feat, self.theta_pos(s), self.config.theta_feat, self.config)
+        config = self.config
+        key = (self.theta_pos(s), config.theta_feat, config.use_pos, config.use_feat, config.min_segment)
+        if key not in s._detected:
+            s._detected[key] = detect(s.s_pos, s.s_feat, key[0], key[1], config)
+        return s._detected[key]
 
     def fit(self, demos, features=None, scores: list[Scores] | None = None) -> "GazeSegmenter":
         scores = scores or self.scores(demos, features)
@@ -365,7 +391,10 @@ class GazeSegmenter:
             return [Segmentation(self._detect_default(s), self.theta_pos(s), self.config.theta_feat) for s in scores]
         if self.target_ is None:
             raise RuntimeError("call fit() before predict() when refine=True")
-        return [refine(s.s_pos, s.s_feat, self.target_, self.config, self.theta_pos(s)) for s in scores]
+        return [
+            refine(s.s_pos, s.s_feat, self.target_, self.config, self.theta_pos(s), self._detect_default(s))
+            for s in scores
+        ]
 
     def fit_predict(self, demos, features=None) -> list[Segmentation]:
         scores = self.scores(demos, features)

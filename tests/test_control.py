@@ -12,10 +12,10 @@ from gazegoal.envs.recorder import TASKS, collect, make_task, run_episode
 STEPS = 80  # control steps compared per task: reach, grasp and the first manipulation
 
 
-def expert_pair(task: str, seed: int):
-    """Two envs of ``task`` reset to the same scene, the stock loop's and the lean loop's, and
-    the expert (with its gaze oracle) planned on the first."""
-    envs = [make_task(task, control_loop=loop) for loop in ("stock", "lean")]
+def expert_pair(task: str, seed: int, envs=None):
+    """Two envs of ``task`` (new, or ``envs`` again) reset to the same scene, the stock loop's and
+    the lean loop's, and the expert (with its gaze oracle) planned on the first."""
+    envs = envs or [make_task(task, control_loop=loop) for loop in ("stock", "lean")]
     for env in envs:
         env.rng = np.random.default_rng([seed, 0])
         env.reset()
@@ -61,6 +61,14 @@ def test_lean_loop_is_robosuites_bit_for_bit_and_fast_torques_round_alike(task):
     for key in forced[0]:
         np.testing.assert_array_equal(forced[1][key], forced[0][key], err_msg=key)
     assert fast_torques_relative_error(task, states, actions) < 1e-10
+
+    # robosuite builds new controllers at every reset: a second episode in the same envs
+    (stock, lean), expert = expert_pair(task, seed=7, envs=[stock, lean])
+    for _ in range(STEPS // 2):
+        action = expert.act()
+        stock.step(action)
+        lean.step(action)
+        np.testing.assert_array_equal(lean.get_state(), stock.get_state())
 
 
 def test_lean_loop_falls_back_to_robosuites_observable_updates():

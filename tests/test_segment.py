@@ -1,4 +1,7 @@
-"""The segmenter on synthetic gaze with known transitions (no simulator, no torch)."""
+"""The segmenter on synthetic gaze with known transitions (no simulator, no torch), and against a
+literal implementation of the authors' released code."""
+
+import warnings
 
 import numpy as np
 import pytest
@@ -13,6 +16,7 @@ from gazegoal.segment import (
     median_filter,
     position_score,
     prepare_gaze,
+    refine,
     threshold_at,
 )
 
@@ -38,23 +42,99 @@ def synthetic_gaze(rng, landmarks, lengths, jitter=5.0, blinks=3, glances=3, loo
 LANDMARKS = [np.array([600, 400, 560, 400]), np.array([620, 250, 580, 250]), np.array([900, 300, 860, 300])]
 
 
-def test_median_filter_matches_direct_implementation():
+# ------------------------------------------------------------------------------------ the released code, literally
+def literal_filter(gaze, window, mode="released"):
+    """One ``np.nanmedian`` per step over its truncated window; a window with no sample repeats the
+    previous step (a leading gap takes the first filtered value)."""
+    lo, hi = (window, window) if mode == "released" else (window // 2, window - window // 2)
+    out = np.full(gaze.shape, np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows
+        for t in range(len(gaze)):
+            median = np.nanmedian(gaze[max(0, t - lo) : t + hi + 1], axis=0)
+            if np.isnan(median).any():
+                median = out[t - 1] if t > 0 else median
+            out[t] = median
+    first = np.flatnonzero(~np.isnan(out).any(axis=1))[0]
+    out[:first] = out[first]
+    return out
+
+
+def literal_detect(s_pos, s_feat, theta_pos, theta_feat, config):
+    """Candidates, then the released thinning: a scan of every segment per dropped boundary."""
+    n = len(s_pos)
+    passing = np.ones(n, dtype=bool)
+    if config.use_pos:
+        passing &= s_pos > theta_pos
+    if config.use_feat:
+        passing &= s_feat > theta_feat
+    passing[-1] = False
+    strength = theta_pos * s_pos + theta_feat * s_feat
+    bounds = [0, *np.flatnonzero(passing).tolist(), n]
+    while len(bounds) > 3:
+        lengths = np.diff(bounds)
+        k = int(np.argmin(lengths))
+        if lengths[k] >= config.min_segment:
+            break
+        if k == 0:
+            del bounds[1]
+        elif k == len(lengths) - 1:
+            del bounds[-2]
+        else:
+            del bounds[k if strength[bounds[k]] <= strength[bounds[k + 1]] else k + 1]
+    return np.asarray(bounds, dtype=np.int64)
+
+
+def literal_refinement(s_pos, s_feat, target, config, theta_pos):
+    """Algorithm 1 as the authors ran it, one detection per iteration."""
+    j = 0
+    for _ in range(config.max_iter + 1):
+        tp = threshold_at(theta_pos, j, config.step)
+        tf = threshold_at(config.theta_feat, j, config.step)
+        bounds = literal_detect(s_pos, s_feat, tp, tf, config)
+        if len(bounds) - 1 == target:
+            return bounds
+        j += -1 if len(bounds) - 1 < target else 1
+    return None
+
+
+def literal_segmentation(demos, config):
+    """The released pipeline, position only, one step at a time: round and clip, per-step window
+    medians, scores, detection at the defaults, the modal count, refinement. Each demo's boundaries,
+    None where refinement fails. theta_pos is in pixels of the frame, as in the released code."""
+    assert not config.use_feat
+    s_pos = []
+    for demo in demos:
+        width, height = demo.frame
+        gaze = np.asarray(demo.gaze, dtype=float)
+        valid = np.isfinite(gaze).all(axis=1)
+        gaze = np.clip(np.round(gaze), 0, [width, height, width, height])
+        gaze[~valid] = np.nan
+        filtered = literal_filter(gaze, config.window, config.window_mode)
+        s_pos.append(np.r_[0.0, np.linalg.norm(np.diff(filtered, axis=0), axis=1)])
+    zeros = [np.zeros(len(s)) for s in s_pos]
+    defaults = [literal_detect(s, z, config.theta_pos, config.theta_feat, config) for s, z in zip(s_pos, zeros)]
+    if not config.refine:
+        return defaults
+    counts, freq = np.unique([len(b) - 1 for b in defaults], return_counts=True)
+    target = int(counts[freq == freq.max()].min())
+    return [literal_refinement(s, z, target, config, config.theta_pos) for s, z in zip(s_pos, zeros)]
+
+
+# ------------------------------------------------------------------------------------ filtering
+@pytest.mark.parametrize("mode", ["released", "paper"])
+def test_median_filter_matches_direct_implementation(mode):
     rng = np.random.default_rng(0)
-    gaze = rng.normal(500, 50, (80, 4))
-    gaze[rng.random(80) < 0.2] = np.nan
-    w = 5
-    out = median_filter(gaze, w)
-    for t in range(80):
-        window = gaze[max(0, t - w) : t + w + 1]
-        window = window[~np.isnan(window).any(axis=1)]
-        if len(window):
-            np.testing.assert_allclose(out[t], np.median(window, axis=0))
-    paper = median_filter(gaze, 6, mode="paper")
-    for t in range(80):
-        window = gaze[max(0, t - 3) : t + 4]
-        window = window[~np.isnan(window).any(axis=1)]
-        if len(window):
-            np.testing.assert_allclose(paper[t], np.median(window, axis=0))
+    for _ in range(60):
+        n, window = int(rng.integers(1, 90)), int(rng.integers(1, 25))
+        gaze = np.round(rng.normal(500, rng.choice([0.5, 3.0, 50.0]), (n, 4)))  # ties, and x.5 medians
+        gaze[rng.random(n) < rng.choice([0.0, 0.2, 0.7])] = np.nan  # blinks, some longer than a window
+        if rng.random() < 0.3:
+            gaze[: int(rng.integers(0, n))] = np.nan  # a leading gap
+        gaze[rng.random((n, 4)) < 0.05] = np.nan  # single missing coordinates
+        if np.isnan(gaze).any(axis=1).all():
+            gaze[-1] = 300.0
+        np.testing.assert_array_equal(median_filter(gaze, window, mode), literal_filter(gaze, window, mode))
 
 
 def test_empty_window_carries_last_value():
@@ -114,19 +194,6 @@ def test_feature_only_and_both_scores():
     np.testing.assert_array_equal(pos, [0, 40, 70, 100])
 
 
-def literal_refinement(s_pos, s_feat, target, config, theta_pos):
-    """Algorithm 1 as the authors ran it, one detection per iteration."""
-    j = 0
-    for _ in range(config.max_iter + 1):
-        tp = threshold_at(theta_pos, j, config.step)
-        tf = threshold_at(config.theta_feat, j, config.step)
-        bounds = detect(s_pos, s_feat, tp, tf, config)
-        if len(bounds) - 1 == target:
-            return bounds
-        j += -1 if len(bounds) - 1 < target else 1
-    return None
-
-
 @settings(max_examples=150, deadline=None)
 @given(
     seed=st.integers(0, 10_000),
@@ -143,8 +210,6 @@ def test_refinement_identical_to_literal_algorithm(seed, n, spikes, target, use_
     s_feat = rng.exponential(0.01, n)
     s_feat[rng.integers(1, n, spikes)] += rng.uniform(0.01, 0.1, spikes)
     config = SegmenterConfig(use_feat=use_feat, min_seg=min_seg)
-    from gazegoal.segment import refine
-
     fast = refine(s_pos, s_feat, target, config, config.theta_pos)
     slow = literal_refinement(s_pos, s_feat, target, config, config.theta_pos)
     if slow is None:
@@ -152,6 +217,53 @@ def test_refinement_identical_to_literal_algorithm(seed, n, spikes, target, use_
     else:
         assert fast.ok
         np.testing.assert_array_equal(fast.boundaries, slow)
+
+
+@settings(max_examples=150, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(2, 120), density=st.sampled_from([0.05, 0.3, 1.0]),
+       levels=st.sampled_from([2, 5, 1000]), min_seg=st.integers(0, 40), negative=st.booleans())
+def test_thinning_identical_to_literal_thinning(seed, n, density, levels, min_seg, negative):
+    rng = np.random.default_rng(seed)
+    s_pos = np.where(rng.random(n) < density, rng.integers(1, levels + 1, n), 0).astype(float)  # ties
+    theta = -1.0 if negative else 0.0  # below zero even step 0 is a candidate (a zero-length segment)
+    config = SegmenterConfig(use_feat=False, min_seg=min_seg)
+    np.testing.assert_array_equal(
+        detect(s_pos, np.zeros(n), theta, 0.04, config), literal_detect(s_pos, np.zeros(n), theta, 0.04, config)
+    )
+
+
+def pipeline_demos(seed, n_demos=10):
+    """Operators whose gaze jumps differ in size (some demos must walk), blinks, and in two demos
+    gaps longer than a window: one leading, one inside."""
+    rng = np.random.default_rng(seed)
+    demos = []
+    for i in range(n_demos):
+        scale = rng.uniform(0.15, 1.0)
+        landmarks = [LANDMARKS[0] + scale * (p - LANDMARKS[0]) for p in LANDMARKS]
+        gaze, truth = synthetic_gaze(rng, landmarks, rng.integers(50, 80, size=3), blinks=3, glances=2)
+        if i == 0:
+            gaze[:45] = np.nan
+        if i == 1:
+            gaze[truth[0] - 30 : truth[0] + 20] = np.nan
+        demos.append(Demo(f"demo_{i}", gaze))
+    return demos
+
+
+@pytest.mark.parametrize(
+    "seed, window, mode, theta_pos, refine_on",
+    [(0, 20, "released", 50.0, True), (1, 20, "released", 150.0, True), (2, 10, "paper", 50.0, True),
+     (3, 20, "released", 50.0, False), (4, 5, "paper", 100.0, True)],
+)
+def test_whole_pipeline_identical_to_released_code(seed, window, mode, theta_pos, refine_on):
+    demos = pipeline_demos(seed)
+    config = SegmenterConfig(use_feat=False, window=window, window_mode=mode, theta_pos=theta_pos, refine=refine_on)
+    results = GazeSegmenter(config).fit_predict(demos)
+    for result, literal in zip(results, literal_segmentation(demos, config)):
+        if literal is None:
+            assert not result.ok
+        else:
+            assert result.ok
+            np.testing.assert_array_equal(result.boundaries, literal)
 
 
 def test_refinement_reaches_the_mode():
