@@ -17,9 +17,8 @@ on two cores that costs about ten times the physics it drives. The loops here re
   chaotic contact dynamics amplify the last digits.
 * ``"stock"``: robosuite's own loop, the reference the other two are tested against.
 
-The first substep of every control step always goes through robosuite (``_pre_action`` with
-``policy_step=True``): that is where the action becomes the controllers' goals and the robots' own
-histories are updated, exactly as robosuite does it.
+Both leaner loops turn the action into the controllers' goals with robosuite's own ``set_goal`` at
+the first substep, and refuse controller configurations other than the one gazegoal's tasks use.
 """
 
 from __future__ import annotations
@@ -150,7 +149,6 @@ class ControlLoop:
         self.mass = np.ndarray(shape=(nv, nv), dtype=np.float64, order="C")
         self.jacp, self.jacr = np.zeros((3, nv)), np.zeros((3, nv))
         self.substeps = int(env.control_timestep / env.model_timestep)
-        self._bound = None
         self._bind()
 
     def _bind(self) -> None:
@@ -269,8 +267,7 @@ def _osc_kernel(mass, jacs, qpos, qvel, bias, site_xpos, site_xmat, sites, qpos_
         joints = qpos[qpos_index[a]]
         pose = M @ (JOINT_KP * (initial[a] - joints) - joint_kv * qvel[q])
         torques = J.T @ wrench + bias[q] + nullspace.T @ pose
-        for i in range(n):
-            out[a, i] = min(max(torques[i], low[a, i]), high[a, i])
+        out[a] = np.minimum(np.maximum(torques, low[a]), high[a])  # as np.clip: NaN stays NaN
 
 
 class FastOSC:
