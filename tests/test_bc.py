@@ -77,6 +77,7 @@ def test_bc_with_stereo_image_goals(data, tmp_path):
         (["--goal-slack", "-1"], "--goal-slack and --goal-noise >= 0"),
         (["--chunk", "0"], "and --chunk must be >= 1"),
         (["--goal-noise", "-0.1"], "and --goal-noise >= 0"),
+        (["--control-loop", "quick"], "--control-loop must be one of lean, fast, stock, got 'quick'"),
     ],
 )
 def test_bc_bad_flags(flags, message):
@@ -243,3 +244,13 @@ def test_flags_added_later_name_a_run_only_away_from_their_default():
 
     assert not set(ADDED) & set(run_params(Args())), "a run trained before the flags existed keeps its name"
     assert run_params(Args(chunk=10, goal_noise=0.5)) == run_params(Args()) | {"chunk": 10, "goal_noise": 0.5}
+
+
+def test_control_loop_names_an_evaluation_only_away_from_lean():
+    """The lean loop is robosuite's bit for bit: evaluations run before it existed keep their folder."""
+    sys.path.insert(0, str(ROOT / "train"))
+    from bc import Args, evaluation_params
+
+    before = ("goal_source", "goal_slack", "eval_episodes", "max_steps", "binary_gripper")
+    assert evaluation_params(Args()) == {k: getattr(Args(), k) for k in before}
+    assert evaluation_params(Args(control_loop="fast")) == evaluation_params(Args()) | {"control_loop": "fast"}

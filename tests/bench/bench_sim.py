@@ -5,10 +5,10 @@
 1. Per task, control steps/s of ``TaskEnv.step`` (what a policy steps) with each control loop
    (robosuite's stock loop, the lean loop, the fast loop) against the physical floor: ``mj_step1``
    + ``mj_step2`` on the same model and data, over the same trajectory (an expert demonstration's
-   actions replayed from its first state; the floor replays the very controls the lean loop
-   applied, 50 substeps per control step, with no controller at all). Every variant runs once per
-   round, rounds interleaved, and the ratios are medians over rounds: two shared cores drift, so
-   only figures taken side by side compare.
+   actions replayed from its first state; each loop's floor replays the very controls that loop
+   applied, 50 substeps per control step, with no controller at all: the same physics, contacts
+   included). Every variant runs once per round, rounds interleaved, and the ratios are medians
+   over rounds: two shared cores drift, so only figures taken side by side compare.
 2. Per task and loop, one evaluation-like episode split into physics, controller, observations,
    gaze oracle, policy inference (an SB3 policy with bc.py's network, random weights) and the rest.
 """
