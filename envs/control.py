@@ -17,8 +17,9 @@ on two cores that costs about ten times the physics it drives. The loops here re
   chaotic contact dynamics amplify the last digits.
 * ``"stock"``: robosuite's own loop, the reference the other two are tested against.
 
-Both leaner loops turn the action into the controllers' goals with robosuite's own ``set_goal`` at
-the first substep, and refuse controller configurations other than the one gazegoal's tasks use.
+Both leaner loops run the first substep of a control step through robosuite's own controllers
+(where the action becomes their goals), and refuse controller configurations other than the one
+gazegoal's tasks use.
 """
 
 from __future__ import annotations
@@ -172,8 +173,8 @@ class ControlLoop:
         for i in range(self.substeps):
             mujoco.mj_step1(model, data)
             if i == 0:
-                self._set_goals(action)
-            if self.kernel is not None:
+                self._policy_substep(action)
+            elif self.kernel is not None:
                 self.kernel.apply(model, data, self.mass)
             else:
                 self._lean_torques()
@@ -184,20 +185,22 @@ class ControlLoop:
                 env._update_observables()
         if clock.exact:
             clock.close()
-        for arm in self.arms:  # what robosuite's run_controller leaves: refresh state at the next goal
-            arm.controller.new_update = True
 
-    def _set_goals(self, action: np.ndarray) -> None:
-        """The action becomes the controllers' goals (robosuite's own ``set_goal``) and the grippers'
-        commands. robosuite's per-robot histories of actions, torques and end-effector poses, which
-        no observable or controller reads, are not kept."""
-        start = 0
+    def _policy_substep(self, action: np.ndarray) -> None:
+        """The first substep, through robosuite's own controllers: the action becomes their goals,
+        and the torques come from the state they cached while setting them (robosuite refreshes
+        that cache only after a substep it controlled, so after a reset or a restored state the
+        first torques of an episode are computed from where the robot was at the reset; copying
+        this keeps rollouts identical). robosuite's per-robot histories of actions, torques and
+        end-effector poses, which no observable or controller reads, are not kept."""
+        data, start = self.data, 0
         for robot in self.robots:
             robot.composite_controller.set_goal(action[start : start + robot.action_dim])
             start += robot.action_dim
+        for arm in self.arms:
+            data.ctrl[arm.actuators] = np.clip(arm.controller.run_controller(), arm.low, arm.high)
         for gripper in self.grippers:
-            command = gripper.controller.run_controller()
-            self.data.ctrl[gripper.actuators] = np.clip(command, gripper.low, gripper.high)
+            data.ctrl[gripper.actuators] = np.clip(gripper.controller.run_controller(), gripper.low, gripper.high)
         if self.kernel is not None:
             self.kernel.set_goals(self.arms)
 

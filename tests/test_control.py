@@ -111,3 +111,25 @@ def test_unsupported_controller_is_refused():
     env.reset()
     with pytest.raises(ValueError, match="supports OSC_POSE with fixed impedance"):
         env.step(np.zeros(env.action_dim))
+
+
+def test_lean_loop_matches_robosuite_under_a_policy_after_resets_and_restored_states():
+    """What a policy sees: TaskEnv with arbitrary commands (rotations, out-of-range values,
+    continuous grippers), after a seeded reset and after a restored demo state, where robosuite's
+    controllers compute the first torques from the state they cached at the reset."""
+    from gazegoal.envs.gym_env import TaskEnv
+
+    stock, lean = TaskEnv("OpenCap", control_loop="stock"), TaskEnv("OpenCap", control_loop="lean")
+    rng = np.random.default_rng(0)
+    stock.reset(seed=3)
+    for _ in range(5):
+        stock.step(rng.uniform(-1, 1, 14))
+    restored = stock.task.get_state()
+    for options in (None, {"state": restored}):
+        observations = [env.reset(seed=1, options=options)[0] for env in (stock, lean)]
+        for _ in range(15):
+            action = rng.uniform(-1.5, 1.5, 14).astype(np.float32)
+            observations = [env.step(action)[0] for env in (stock, lean)]
+            np.testing.assert_array_equal(lean.task.get_state(), stock.task.get_state())
+        for key in observations[0]:
+            np.testing.assert_array_equal(observations[1][key], observations[0][key], err_msg=key)
