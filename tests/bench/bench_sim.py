@@ -113,7 +113,7 @@ def breakdown(task: str, loop: str, state, steps: int) -> dict:
     watch = Stopwatch()
     patched = [(mujoco, "mj_step1", "physics"), (mujoco, "mj_step2", "physics"),
                (type(env.task), "_pre_action", "controller"),
-               (control.ControlLoop, "_set_goals", "controller"), (control.ControlLoop, "_lean_torques", "controller"),
+               (control.ControlLoop, "_policy_substep", "controller"), (control.ControlLoop, "_lean_torques", "controller"),
                (control.FastOSC, "apply", "controller"),
                (type(env.task), "_update_observables", "observations"),
                (type(env.task), "_get_observations", "observations"), (TaskEnv, "_observe", "observations"),
