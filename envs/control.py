@@ -41,6 +41,13 @@ def check_loop(name: str) -> str:
     return name
 
 
+def actuators(robot, part: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A robot part's actuator indices and control range (what robosuite clips commands to)."""
+    index = np.asarray(robot._ref_actuators_indexes_dict[part])
+    ctrlrange = robot.sim.model.actuator_ctrlrange
+    return index, ctrlrange[index, 0], ctrlrange[index, 1]
+
+
 class ArmController:
     """One arm's OSC_POSE controller, read once: indices, gains and actuator limits.
 
@@ -69,9 +76,7 @@ class ArmController:
         self.mass_take = self.qvel_index[None, :] * nv + self.qvel_index[:, None]
         self.site = model.site_name2id(controller.ref_name)
         self.base_site = model.site_name2id(f"{controller.naming_prefix}{controller.part_name}_center")
-        self.actuators = np.asarray(robot._ref_actuators_indexes_dict[arm])
-        self.low = model.actuator_ctrlrange[self.actuators, 0]
-        self.high = model.actuator_ctrlrange[self.actuators, 1]
+        self.actuators, self.low, self.high = actuators(robot, arm)
         self.kp_pos, self.kp_ori = np.array(controller.kp[0:3]), np.array(controller.kp[3:6])
         self.kd_pos, self.kd_ori = controller.kd[0:3], controller.kd[3:6]
         # robosuite subtracts the velocity of the arm's base site; welded to the world, it is zero
@@ -131,11 +136,8 @@ class GripperController:
 
     def __init__(self, robot, arm: str):
         name = robot.get_gripper_name(arm)
-        model = robot.sim.model
         self.controller = robot.composite_controller.part_controllers[name]
-        self.actuators = np.asarray(robot._ref_actuators_indexes_dict[name])
-        self.low = model.actuator_ctrlrange[self.actuators, 0]
-        self.high = model.actuator_ctrlrange[self.actuators, 1]
+        self.actuators, self.low, self.high = actuators(robot, name)
 
 
 class ControlLoop:
