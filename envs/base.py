@@ -90,6 +90,9 @@ class DualArmTask(TwoArmEnv):
         control_loop: what runs the physics substeps of a control step (:mod:`envs.control`):
             ``"lean"`` (bit-identical to robosuite's, several times faster), ``"fast"`` (compiled
             torques, equal to rounding) or ``"stock"`` (robosuite's own loop).
+        use_object_obs: accepted for robomimic, which passes it to every robosuite task; only True.
+        **kwargs: robosuite's own (``has_renderer``, ``use_camera_obs``, ...), as ``robosuite.make``
+            and robomimic's ``EnvUtils.create_env_from_metadata`` pass them.
     """
 
     table_full_size = (0.8, 1.0, 0.05)
@@ -102,8 +105,12 @@ class DualArmTask(TwoArmEnv):
         horizon: int = 600,
         seed: int | None = None,
         control_loop: str = DEFAULT_LOOP,
+        use_object_obs: bool = True,
         **kwargs,
     ):
+        if use_object_obs is not True:  # robomimic's EnvRobosuite passes it, as for robosuite's own tasks
+            raise ValueError(f"use_object_obs: expected True (a gazegoal task always observes its objects), "
+                             f"got {use_object_obs!r}")
         self.control_loop = check_loop(control_loop)
         self._loop: ControlLoop | None = None
         width, height = image_size
@@ -120,6 +127,9 @@ class DualArmTask(TwoArmEnv):
         kwargs.setdefault("has_renderer", False)
         kwargs.setdefault("has_offscreen_renderer", render_images)
         kwargs.setdefault("use_camera_obs", False)
+        kwargs.setdefault("camera_names", list(CAMERAS))  # robosuite's image observations, when asked for
+        kwargs.setdefault("camera_widths", self.image_size[0])
+        kwargs.setdefault("camera_heights", self.image_size[1])
         kwargs.setdefault("control_freq", CONTROL_FREQ)
         kwargs.setdefault("ignore_done", True)
         kwargs.setdefault("hard_reset", False)
@@ -184,7 +194,15 @@ class DualArmTask(TwoArmEnv):
 
     # ---------------------------------------------------------------- stepping
     def step(self, action):
-        """robosuite's ``step``, with the substeps run by this task's control loop."""
+        """robosuite's ``step``, with the substeps run by this task's control loop.
+
+        The first step of an episode settles what a restored state implies (derived state, the
+        references success compares to): a caller that sets MuJoCo's state directly, as robomimic's
+        ``reset_to`` does, then steps the same physics as one that calls :meth:`set_state`.
+        """
+        if self.timestep == 0:
+            self._restore_derived_state()
+            self.start_episode()
         if self.control_loop == "stock" or self.has_renderer:
             return super().step(action)
         if self.done:

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+import robosuite
 from tqdm import tqdm
 
 from gazegoal.dataset import DatasetError, demo_keys, open_dataset, write_demo
@@ -102,7 +103,7 @@ def run_episode(env, seed: int, profile: OperatorProfile, images: bool, action_n
         if action_noise > 0:
             executed[POSITION_DIMS] = np.clip(executed[POSITION_DIMS] + noise_rng.normal(0, action_noise, 6), -1, 1)
         obs, reward, _, _ = env.step(executed)
-        rec["actions"].append(executed.astype(np.float32))
+        rec["actions"].append(executed)
         rec["expert_actions"].append(action.astype(np.float32))
         rec["rewards"].append(reward)
         if env.is_unstable():
@@ -110,6 +111,14 @@ def run_episode(env, seed: int, profile: OperatorProfile, images: bool, action_n
     if expert.failed or not env._check_success():
         return Attempt(seed, False, "expert failed the task")
     data = {k: np.asarray(v) for k, v in rec.items()}
+    # robomimic's next_obs: the observation after each action, the last one after the final action
+    env.sim.forward()
+    final = {"obs/gaze": oracle.step(expert.subtask)[0]} | {
+        f"obs/{key}": np.atleast_1d(np.asarray(obs[key], dtype=np.float32)) for key in obs_keys}
+    if images:
+        final["obs/stereo_left_image"], final["obs/stereo_right_image"] = env.render_stereo()
+    for key, last in final.items():
+        data["next_" + key] = np.concatenate([data[key][1:], np.asarray(last, dtype=data[key].dtype)[None]])
     data["rewards"] = data["rewards"].astype(np.float32)
     data["dones"] = np.zeros(len(data["actions"]), dtype=np.uint8)
     data["dones"][-1] = 1
@@ -130,6 +139,14 @@ def _worker_attempt(args) -> Attempt:
     except Exception as exc:  # a MuJoCo error is a failed attempt, not a failed collection
         _WORKER_ENVS.pop(key).close()
         return Attempt(seed, False, f"simulation error: {exc}")
+
+
+def env_args(task: str, image_size: tuple[int, int]) -> dict:
+    """robomimic's environment metadata: ``EnvUtils.create_env_from_metadata`` rebuilds the task from
+    it once ``gazegoal.envs`` is imported (type 1: a robosuite environment, ``robosuite.make(name,
+    **env_kwargs)``)."""
+    return {"env_name": task, "type": 1, "env_version": robosuite.__version__,
+            "env_kwargs": {"image_size": list(image_size)}}
 
 
 def _set_aside_if_unreadable(out: Path) -> None:
@@ -211,9 +228,7 @@ def collect(
             data.attrs["total"] = 0
             data.attrs["nominal_frame"] = list(NOMINAL_FRAME)
             data.attrs["control_freq"] = CONTROL_FREQ
-            data.attrs["env_args"] = json.dumps(
-                {"env_name": task, "type": 1, "env_kwargs": {"image_size": list(image_size or (320, 180))}}
-            )
+            data.attrs["env_args"] = json.dumps(env_args(task, image_size or (320, 180)))
         done = demo_keys(f)
         next_seed = max((int(f["data"][k].attrs["seed"]) for k in done), default=seed - 1) + 1
         attempts = int(f["data"].attrs.get("attempts", 0))
@@ -253,7 +268,12 @@ def collect(
 
 
 def render_dataset(path: str | Path, image_size: tuple[int, int]) -> int:
-    """Add stereo images to a dataset by replaying its stored states; returns frames rendered."""
+    """Add stereo images to a dataset by replaying its stored states; returns frames rendered.
+
+    ``next_obs`` holds the frames of the next states; the state after the last action, which is not
+    stored, is found by replaying the demo's actions (the grippers' commands accumulate over steps,
+    so executing the last action from the last state alone would not give it).
+    """
     path = Path(path)
     frames = 0
     with open_dataset(path, "a") as f:
@@ -264,17 +284,29 @@ def render_dataset(path: str | Path, image_size: tuple[int, int]) -> int:
         env.reset()
         for key in tqdm(keys, desc="render", unit="demo"):
             group = f["data"][key]
-            images = [env_render(env, s) for s in np.asarray(group["states"])]
+            states = np.asarray(group["states"])
+            images = [env_render(env, s) for s in states]
+            final = env_render(env, replay(env, states[0], np.asarray(group["actions"])))
             for side, index in (("left", 0), ("right", 1)):
-                name = f"obs/stereo_{side}_image"
-                if name in group:
-                    del group[name]
                 stack = np.stack([im[index] for im in images])
-                group.create_dataset(name, data=stack, compression="gzip", track_times=False)
+                for name, frames_of in ((f"obs/stereo_{side}_image", stack),
+                                        (f"next_obs/stereo_{side}_image", np.concatenate([stack[1:], final[index][None]]))):
+                    if name in group:
+                        del group[name]
+                    group.create_dataset(name, data=frames_of, compression="gzip", track_times=False)
             frames += len(images)
             f.flush()
         f["data"].attrs["image_size"] = json.dumps(list(image_size))
     return frames
+
+
+def replay(env, first: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """The state after executing ``actions`` from ``first`` (recorded states come back bit for bit)."""
+    env.reset()
+    env.set_state(first)
+    for action in actions:
+        env.step(action)
+    return env.get_state()
 
 
 def env_render(env, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -2,11 +2,12 @@
 
 Layout of a gazegoal dataset (robomimic's, see its docs)::
 
-    data                      attrs: total, env_args (JSON), task, seed, operator (JSON), action_noise,
-                                     nominal_frame [W, H], control_freq, failures
+    data                      attrs: total, env_args (JSON: robomimic's env metadata), task, seed,
+                                     operator (JSON), action_noise, nominal_frame [W, H],
+                                     control_freq, attempts, failures
     data/demo_<i>             attrs: num_samples, seed, model_file, complete
         states    (T, S)      MuJoCo flattened state before each action
-        actions   (T, 14)     executed, per arm: dx dy dz, axis-angle, gripper
+        actions   (T, 14)     float64, as executed, per arm: dx dy dz, axis-angle, gripper
         expert_actions (T, 14) the expert's commands (differ from actions under --action-noise)
         rewards, dones (T,)
         subtask       (T,)    ground-truth sub-task index
@@ -15,10 +16,13 @@ Layout of a gazegoal dataset (robomimic's, see its docs)::
         obs/<key>             low-dimensional observations (robot proprioception, object poses)
         obs/gaze      (T, 4)  float32 [lx, ly, rx, ry] in pixels of the nominal frame, NaN = blink
         obs/stereo_left_image, obs/stereo_right_image (T, H, W, 3) uint8 RGB, when rendered
+        next_obs/<key>        the observation after each action (robomimic's), every obs key
         subtask_boundaries    [0, b1, ..., T] written by ``gazegoal segment`` (attrs: parameters)
+    mask/train, mask/valid    demo names (bytes) of the default split (:func:`split_demos`)
 
-A demo is written whole and flagged ``complete`` last, then the file is flushed: a collection that
-is interrupted keeps every finished demo, and a half-written one is recognised and dropped.
+Replaying ``actions`` from ``states[0]`` in a fresh environment reproduces ``states`` bit for bit.
+A demo is written under ``unfinished/`` and moved into ``data/`` whole, then the file is flushed:
+an interrupted collection keeps every finished demo, and a half-written one is never in ``data/``.
 """
 
 from __future__ import annotations
@@ -34,6 +38,8 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 NOMINAL_FRAME = (1280, 720)
+VALID_FRACTION = 0.2  # the demos held out by the default split (robomimic's masks, bc.py's --valid-fraction)
+UNFINISHED = "unfinished"  # where a demo is written before it moves into data/
 
 
 class DatasetError(ValueError):
@@ -77,16 +83,21 @@ def demo_keys(f: h5py.File) -> list[str]:
     """Complete demos in index order."""
     if "data" not in f:
         return []
+    # "complete": files written before demos were staged under unfinished/ may hold half a demo in data/
     keys = [k for k in f["data"] if k.startswith("demo_") and f["data"][k].attrs.get("complete", False)]
     return sorted(keys, key=lambda k: int(k.split("_")[1]))
 
 
 def write_demo(f: h5py.File, index: int, demo: dict, attrs: dict) -> None:
-    """Append one demo; ``demo`` maps dataset paths (``obs/gaze``) to arrays."""
+    """Append one demo; ``demo`` maps dataset paths (``obs/gaze``) to arrays.
+
+    The demo is written under ``unfinished/`` and moved into ``data/`` whole, so a reader (robomimic
+    counts every group of ``data/``) never sees half a demo; the masks are then made again.
+    """
     name = f"demo_{index}"
-    if name in f["data"]:
-        del f["data"][name]  # a half-written leftover of an interrupted run
-    group = f["data"].create_group(name)
+    if UNFINISHED in f:
+        del f[UNFINISHED]  # a half-written leftover of an interrupted run
+    group = f.create_group(f"{UNFINISHED}/{name}")
     for key, value in demo.items():
         value = np.asarray(value)
         compression = "gzip" if value.dtype == np.uint8 and value.ndim == 4 else None
@@ -95,8 +106,33 @@ def write_demo(f: h5py.File, index: int, demo: dict, attrs: dict) -> None:
         group.attrs[key] = value
     group.attrs["num_samples"] = len(demo["actions"])
     group.attrs["complete"] = True
+    f.move(f"{UNFINISHED}/{name}", f"data/{name}")
+    del f[UNFINISHED]
     f["data"].attrs["total"] = int(f["data"].attrs.get("total", 0)) + len(demo["actions"])
+    write_masks(f)
     f.flush()
+
+
+def split_demos(keys: list[str], fraction: float = VALID_FRACTION, seed: int = 0) -> tuple[list[str], list[str]]:
+    """The train/validation split of a dataset's demos: ``fraction`` of them (at least one) held out
+    by a seeded permutation, both lists in index order.
+
+        >>> split_demos([f"demo_{i}" for i in range(5)])
+        (['demo_0', 'demo_1', 'demo_3', 'demo_4'], ['demo_2'])
+    """
+    order = np.random.default_rng(seed).permutation(len(keys))
+    n_valid = max(1, int(round(fraction * len(keys))))
+    valid = sorted((keys[i] for i in order[:n_valid]), key=lambda k: int(k.split("_")[1]))
+    return [k for k in keys if k not in valid], valid
+
+
+def write_masks(f: h5py.File) -> None:
+    """robomimic's ``mask/train`` and ``mask/valid`` (demo names as bytes) of the default split."""
+    train, valid = split_demos(demo_keys(f))
+    for key, names in (("train", train), ("valid", valid)):
+        if f"mask/{key}" in f:
+            del f[f"mask/{key}"]
+        f.create_dataset(f"mask/{key}", data=np.array(names, dtype="S"))
 
 
 def dataset_task(path: str | Path) -> str | None:
@@ -184,7 +220,6 @@ def _authors_demo(file: Path, images: bool) -> Demo:
             left = np.asarray(f["left_img"])[..., ::-1].copy()  # stored BGR
             right = np.asarray(f["right_img"])[..., ::-1].copy()
     return Demo(name=file.name, gaze=gaze, frame=(width, height), left_images=left, right_images=right)
-    return demos
 
 
 def write_boundaries(path: str | Path, results: dict[str, "object"], params: dict) -> None:

@@ -22,21 +22,57 @@ def dataset(tmp_path_factory):
 
 
 def assert_rerendered_images_equal_live(path, copy, eye: str) -> None:
-    """Delete one eye's recorded images from a copy of ``path``, render them again from the stored
-    states, and require the very same pixels."""
+    """Delete one eye's recorded images (and next images) from a copy of ``path``, render them again
+    from the stored states, and require the very same pixels."""
     import h5py
     import numpy as np
 
     from gazegoal.dataset import demo_keys
     from gazegoal.envs.recorder import render_dataset
 
-    key = f"obs/stereo_{eye}_image"
+    names = (f"obs/stereo_{eye}_image", f"next_obs/stereo_{eye}_image")
     copy.write_bytes(path.read_bytes())
     with h5py.File(copy, "a") as f:
-        live = {k: np.asarray(f["data"][k][key]) for k in demo_keys(f)}
+        live = {(k, n): np.asarray(f["data"][k][n]) for k in demo_keys(f) for n in names}
         for k in demo_keys(f):
-            del f["data"][k][key]
+            for name in names:
+                del f["data"][k][name]
     render_dataset(copy, IMAGE_SIZE)
     with h5py.File(copy) as f:
-        for k in demo_keys(f):
-            np.testing.assert_array_equal(np.asarray(f["data"][k][key]), live[k])
+        for (k, name), frames in live.items():
+            np.testing.assert_array_equal(np.asarray(f["data"][k][name]), frames, err_msg=f"{k} {name}")
+
+
+def assert_robomimic_layout_and_exact_replay(path) -> None:
+    """What robomimic's readers and a replay need of a collected file: float64 actions that, executed
+    from each demo's first state in a fresh environment, give back its states bit for bit; every
+    observation's next_obs; the masks of the default split; no half-written demo in data/."""
+    import h5py
+    import numpy as np
+
+    from gazegoal.dataset import UNFINISHED, demo_keys, split_demos
+    from gazegoal.envs.tasks import make_task
+
+    with h5py.File(path) as f:
+        assert UNFINISHED not in f
+        keys = demo_keys(f)
+        assert sorted(k for k in f["data"]) == sorted(keys)
+        train, valid = split_demos(keys)
+        assert [k.decode() for k in f["mask/train"]] == train and [k.decode() for k in f["mask/valid"]] == valid
+        env = make_task(str(f["data"].attrs["task"]))
+        for key in keys:
+            group = f["data"][key]
+            assert set(group["next_obs"]) == set(group["obs"])
+            for name in group["obs"]:
+                np.testing.assert_array_equal(group["next_obs"][name][:-1], group["obs"][name][1:])
+            states, actions = np.asarray(group["states"]), np.asarray(group["actions"])
+            assert actions.dtype == np.float64
+            env.reset()
+            env.set_state(states[0])
+            for t, action in enumerate(actions[:-1]):
+                env.step(action)
+                np.testing.assert_array_equal(env.get_state(), states[t + 1], err_msg=f"{key} step {t}")
+            env.step(actions[-1])
+            assert all(np.isfinite(group["next_obs"][name][-1]).all() for name in group["obs"] if name != "gaze")
+            assert env._check_success()
+        env.close()

@@ -1,10 +1,13 @@
 """Reading and writing both dataset formats."""
 
+import subprocess
+import sys
+
 import h5py
 import numpy as np
 import pytest
 
-from gazegoal.dataset import DatasetError, load_demos, write_boundaries
+from gazegoal.dataset import UNFINISHED, DatasetError, demo_keys, load_demos, write_boundaries, write_demo
 from gazegoal.segment import Segmentation
 
 
@@ -46,3 +49,26 @@ def test_errors_name_the_problem(tmp_path):
         f.create_group("data")
     with pytest.raises(DatasetError, match="no complete demo"):
         load_demos(empty)
+
+
+def test_a_demo_cut_short_stays_outside_data(tmp_path):
+    path = tmp_path / "d.hdf5"
+    demo = {"actions": np.zeros((3, 14)), "obs/gaze": np.zeros((3, 4), np.float32)}
+    with h5py.File(path, "w") as f:
+        f.create_group("data")
+        write_demo(f, 0, demo, {"seed": 0})
+        with pytest.raises(TypeError):  # h5py cannot store an object array: the write stops half-way
+            write_demo(f, 1, demo | {"states": np.array([object()] * 3)}, {"seed": 1})
+        assert list(f["data"]) == ["demo_0"] and "demo_1" in f[UNFINISHED]
+        assert [k.decode() for k in f["mask/valid"]] == ["demo_0"]
+        write_demo(f, 1, demo, {"seed": 1})  # a resumed collection writes it again
+        assert list(f["data"]) == ["demo_0", "demo_1"] and UNFINISHED not in f
+        assert demo_keys(f) == ["demo_0", "demo_1"] and f["data"].attrs["total"] == 6
+
+
+def test_import_registers_the_tasks_with_robosuite_without_importing_it():
+    code = ("import sys, gazegoal; assert 'robosuite' not in sys.modules; import robosuite; "
+            "env = robosuite.make('WrapCandy', has_renderer=False, has_offscreen_renderer=False, ignore_done=True, "
+            "use_object_obs=True, use_camera_obs=False, camera_depths=False); print(type(env).__name__)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0 and result.stdout.split()[-1] == "WrapCandy", result.stderr[-2000:]

@@ -19,7 +19,7 @@ from gazegoal.envs.recorder import collect
 from gazegoal.metrics import true_transitions
 from gazegoal.segment import GazeSegmenter
 
-from conftest import IMAGE_SIZE, assert_rerendered_images_equal_live
+from conftest import IMAGE_SIZE, assert_rerendered_images_equal_live, assert_robomimic_layout_and_exact_replay
 
 
 @pytest.fixture(scope="module")
@@ -149,6 +149,7 @@ def test_schema(dataset):
                 assert len(g[k]) == t, k
             assert "<mujoco" in g.attrs["model_file"]
         assert data.attrs["total"] == total
+    assert_robomimic_layout_and_exact_replay(path)
 
 
 def test_render_from_states_equals_live_images(dataset, tmp_path):

@@ -18,7 +18,7 @@ from gazegoal.envs.recorder import collect, run_episode
 from gazegoal.envs.tasks import make_task, task_class
 from gazegoal.metrics import true_transitions
 
-from conftest import IMAGE_SIZE, assert_rerendered_images_equal_live
+from conftest import IMAGE_SIZE, assert_rerendered_images_equal_live, assert_robomimic_layout_and_exact_replay
 
 TASKS = ["MoveFlask", "WrapCandy"]
 
@@ -44,6 +44,11 @@ def test_experts_succeed_with_monotone_subtasks_and_leading_gaze(recorded):
             expert_switches = np.flatnonzero(np.diff(subtask)) + 1
             np.testing.assert_array_equal(true_transitions(np.asarray(g["gaze_phase"])), expert_switches + latency)
             assert np.asarray(g["rewards"])[-1] == 1.0 and g.attrs["num_samples"] == len(subtask)
+
+
+def test_stored_actions_replay_the_demo_exactly(recorded):
+    _, path, _ = recorded
+    assert_robomimic_layout_and_exact_replay(path)
 
 
 def test_render_from_states_equals_live_images(recorded, tmp_path):

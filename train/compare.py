@@ -43,7 +43,7 @@ from gazegoal.segment import SegmenterConfig
 from gazegoal.training import TrainConfig, run
 from gazegoal.training.config import add_fields, arg, build
 from gazegoal.training.cluster import connect, run_all
-from gazegoal.training.data import ensure_dataset, ensure_images, ensure_segmentation, ensure_split
+from gazegoal.training.data import ensure_dataset, ensure_images, ensure_segmentation, split
 
 
 @dataclass
@@ -137,7 +137,6 @@ def main(argv: list[str] | None = None) -> int:
             if name in SEGMENTER_VARIANTS:
                 segmented_copy(dataset, data_of[name], name, segmentation)
             ensure_segmentation(data_of[name])
-            ensure_split(data_of[name], base.valid_fraction)
             if base.goal_images != "none":
                 ensure_images(data_of[name], base.image_size)
         configs = [config for _, config in grid]

@@ -33,7 +33,7 @@ from tqdm import tqdm
 
 from gazegoal.training import TrainConfig
 from gazegoal.training.actor import Actor
-from gazegoal.training.data import ensure_split
+from gazegoal.training.data import split
 from gazegoal.training.policy import load_policy
 from gazegoal.training.rollouts import episode_seed, eval_env_kwargs
 
@@ -72,7 +72,7 @@ def main():
     episodes = options.episodes or metrics["episodes"]
 
     policy = load_policy(evaluation.parent / "policy.zip")
-    train, valid = ensure_split(Path(config.dataset), config.valid_fraction)
+    train, valid = split(Path(config.dataset), config.valid_fraction)
     env = gym.make("gazegoal:GazeGoal-OpenCap", **eval_env_kwargs(config, train, valid))
     task = env.unwrapped.task
     gripper_dims = list(env.unwrapped.gripper_dims)

@@ -25,6 +25,7 @@ from pathlib import Path
 
 from gazegoal.envs.control import DEFAULT_LOOP, LOOPS
 from gazegoal.envs.tasks import TASKS
+from gazegoal.dataset import VALID_FRACTION
 from gazegoal.envs.recorder import parse_size
 from gazegoal.features import CHECKPOINT_SUFFIXES, DEFAULT_PRETRAINED
 from gazegoal.goals import GOAL_IMAGES, SCHEMES, check_scheme
@@ -65,7 +66,7 @@ class TrainConfig:
     lr: float = arg(1e-3, "Adam learning rate")
     chunk: int = arg(1, "actions predicted per step (ACT's action chunks); rollouts average their overlap")
     goal_noise: float = arg(0.0, "std of Gaussian noise added to training goals, in the goals' own stds")
-    valid_fraction: float = arg(0.2, "fraction of the dataset's demos held out for validation and demo goals")
+    valid_fraction: float = arg(VALID_FRACTION, "fraction of the dataset's demos held out for validation and demo goals")
     eval_episodes: int = arg(50, "evaluation rollouts (0: train only)")
     max_steps: int = arg(0, "episode step limit; 0: the task's registered limit")
     control_loop: str = arg(DEFAULT_LOOP, "physics substeps: lean (robosuite's torques bit for bit) | "

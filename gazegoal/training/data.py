@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from gazegoal.dataset import DatasetError, demo_keys, open_dataset
+from gazegoal.dataset import DatasetError, demo_keys, open_dataset, split_demos
 from gazegoal.episodes import attach_goal_images, load_episodes
 from gazegoal.goals import goal_indices
 from gazegoal.pipeline import segment_dataset
@@ -65,22 +65,12 @@ def ensure_images(path: Path, size: str) -> None:
     render_dataset(path, parse_size(size))
 
 
-def ensure_split(path: Path, fraction: float, seed: int = 0) -> tuple[list[str], list[str]]:
-    """robomimic's mask/train and mask/valid, made once per dataset by demo, with a seed of the
-    dataset's rather than the run's, so every run on a dataset shares one split whichever ran first."""
+def split(path: Path, fraction: float) -> tuple[list[str], list[str]]:
+    """The train and validation demos of a run: the dataset's split of ``fraction``
+    (:func:`~gazegoal.dataset.split_demos`, seeded by the dataset rather than the run, so every run
+    on a dataset shares one split). It is computed, never written: other runs may be reading the file."""
     with open_dataset(path) as f:
-        if "mask/train" in f:  # read-only: other runs may be reading the dataset
-            return [k.decode() for k in f["mask/train"]], [k.decode() for k in f["mask/valid"]]
-    with open_dataset(path, "a") as f:
-        if "mask/train" not in f:
-            keys = demo_keys(f)
-            order = np.random.default_rng(seed).permutation(len(keys))
-            n_valid = max(1, int(round(fraction * len(keys))))
-            valid = sorted((keys[i] for i in order[:n_valid]), key=lambda k: int(k.split("_")[1]))
-            train = [k for k in keys if k not in valid]
-            f.create_dataset("mask/train", data=np.array(train, dtype="S"))
-            f.create_dataset("mask/valid", data=np.array(valid, dtype="S"))
-        return [k.decode() for k in f["mask/train"]], [k.decode() for k in f["mask/valid"]]
+        return split_demos(demo_keys(f), fraction)
 
 
 def relabel(path: Path, names: list[str], scheme: str, horizon: int, obs_space: gym.spaces.Dict, space,

@@ -23,7 +23,7 @@ from gazegoal.metrics import wilson
 
 from .actor import Actor
 from .config import TrainConfig
-from .data import ensure_dataset, ensure_images, ensure_segmentation, ensure_split, relabel
+from .data import ensure_dataset, ensure_images, ensure_segmentation, split, relabel
 from .policy import fit, load_policy, make_policy
 from .rollouts import eval_env_kwargs, evaluate, save_videos
 from .runs import data_digest, evaluation_folder, machine, run_folder, write_atomic, write_episodes, write_json
@@ -49,7 +49,7 @@ def run(config: TrainConfig) -> dict | None:
     segmentation = ensure_segmentation(path)
     if config.goal_images != "none":
         ensure_images(path, config.image_size)
-    train, valid = ensure_split(path, config.valid_fraction)
+    train, valid = split(path, config.valid_fraction)
     data = data_digest(path, train, valid)
     run_dir = run_folder(config, data, segmentation)
     evaluation = evaluation_folder(config, run_dir)
