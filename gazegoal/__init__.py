@@ -46,4 +46,6 @@ for _spec in TASKS.values():
             entry_point="gazegoal.registration:make_env",
             kwargs={"task": _spec.name},
             max_episode_steps=_spec.max_episode_steps,
+            additional_wrappers=(gym.envs.registration.WrapperSpec(
+                "GoalEnvMethods", "gazegoal.wrappers:GoalEnvMethods", {}),),
         )

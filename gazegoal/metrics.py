@@ -92,11 +92,15 @@ def accuracy(predicted: list[np.ndarray | None], truth: list[np.ndarray], tolera
     return Accuracy(len(truth), right, correct, float(np.mean(errors)) if errors else 0.0, precision, recall, f1)
 
 
-def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval of a success rate (95 % by default)."""
+def wilson(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a success rate (scipy's ``binomtest``); (0, 1) for no trials.
+
+        >>> [round(v, 4) for v in wilson(1, 10)]
+        [0.0179, 0.4042]
+    """
+    from scipy.stats import binomtest  # here: scipy.stats takes a second to import
+
     if n == 0:
         return 0.0, 1.0
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+    interval = binomtest(successes, n).proportion_ci(confidence_level=confidence, method="wilson")
+    return float(interval.low), float(interval.high)

@@ -170,7 +170,16 @@ class LearnedGoals(GoalSource):
         return self.elapsed >= self.budgets[self._key()]
 
 
-class SubgoalWrapper(gym.Wrapper):
+class EntryPointWrapper(gym.Wrapper):
+    """A wrapper that the registered ids' entry point builds in: its env's spec is the id's own, so
+    ``gym.make(env.spec)`` builds it again through the entry point rather than re-applying it."""
+
+    @property
+    def spec(self):
+        return self.env.spec
+
+
+class SubgoalWrapper(EntryPointWrapper):
     """Expose the current sub-goal of a task whose observations are Dicts of low-dim arrays.
 
     Example (with held-out demos read by ``load_episodes("opencap.hdf5", space, "gaze")``; here
@@ -192,9 +201,14 @@ class SubgoalWrapper(gym.Wrapper):
         >>> env.close()
 
     Without a source, ``desired_goal`` is zeros and the reward is the task's own. With one, the
-    reward is 0 when every goal dimension is within its tolerance and -1 otherwise (the last
-    sub-goal also counts as reached when the task reports success); ``info["subtask"]`` counts
-    the sub-goals reached or passed, ``info["subgoals_reached"]`` those reached.
+    reward of a step is ``compute_reward(achieved_goal, desired_goal, info)`` of the observation it
+    returns and of the observation its action was taken on: 0 when every goal dimension is within
+    its tolerance, -1 otherwise. That is the convention of SB3's ``HerReplayBuffer``, which relabels
+    a transition with the goal of its first observation, so real and relabelled rewards agree; a
+    reached goal moves on at once, so the returned ``desired_goal`` is already the next one.
+    ``info["subtask"]`` counts the sub-goals reached or passed, ``info["subgoals_reached"]`` those
+    reached (the last also when the task reports success). ``compute_terminated`` and
+    ``compute_truncated`` complete Gymnasium-Robotics' GoalEnv methods.
     """
 
     def __init__(self, env: gym.Env, space: GoalSpace, source: GoalSource | None = None):
@@ -242,6 +256,19 @@ class SubgoalWrapper(gym.Wrapper):
         reached = np.all(np.abs(achieved_goal - desired_goal) <= self._tolerance, axis=-1)
         return reached.astype(np.float32) - 1.0
 
+    def compute_terminated(self, achieved_goal, desired_goal, info) -> bool | np.ndarray:
+        """Whether the task succeeded: its own check, reported in ``info``; the goal vectors do not
+        decide it (a batch of infos gives an array)."""
+        if isinstance(info, dict):
+            return bool(info.get("success", False))
+        return np.array([bool(i.get("success", False)) for i in info])
+
+    def compute_truncated(self, achieved_goal, desired_goal, info) -> bool | np.ndarray:
+        """Whether the simulation gave up (``info["unstable"]``); the step limit is TimeLimit's."""
+        if isinstance(info, dict):
+            return bool(info.get("unstable", False))
+        return np.array([bool(i.get("unstable", False)) for i in info])
+
     def reset(self, *, seed=None, options=None):
         options = dict(options or {})
         if self.source is not None:
@@ -271,7 +298,29 @@ class SubgoalWrapper(gym.Wrapper):
         return self._wrap(obs, achieved), reward, terminated, truncated, info
 
 
-class DemoStarts(gym.Wrapper):
+class GoalEnvMethods(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """The GoalEnv methods of the :class:`SubgoalWrapper` inside, on the outermost wrapper.
+
+    Gymnasium's wrappers no longer forward attributes, so on what ``gym.make`` returns (TimeLimit
+    and the checkers around the SubgoalWrapper) ``env.compute_reward`` would be missing; the
+    registered ids add this wrapper last (``additional_wrappers``).
+    """
+
+    def __init__(self, env: gym.Env):
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        return self.env.get_wrapper_attr("compute_reward")(achieved_goal, desired_goal, info)
+
+    def compute_terminated(self, achieved_goal, desired_goal, info):
+        return self.env.get_wrapper_attr("compute_terminated")(achieved_goal, desired_goal, info)
+
+    def compute_truncated(self, achieved_goal, desired_goal, info):
+        return self.env.get_wrapper_attr("compute_truncated")(achieved_goal, desired_goal, info)
+
+
+class DemoStarts(EntryPointWrapper):
     """Start every episode from a demo's recorded initial simulator state.
 
     The held-out placements of :class:`DemoGoals` for an env without a goal source, so a policy

@@ -87,13 +87,20 @@ def test_replaying_a_demo_reaches_every_subgoal(segmented):
         actions = np.asarray(f["data/demo_0/actions"])
         first = np.asarray(f["data/demo_0/obs/robot0_eef_pos"][0])
     np.testing.assert_allclose(obs["achieved_goal"][:3], first, atol=1e-3)
-    success = False
+    success, rewarded = False, 0
     for action in actions:
+        before = obs
         obs, reward, terminated, truncated, info = env.step(action)
+        # HER's convention, on what gym.make returns: the returned achieved goal against the goal
+        # the action was taken for
+        assert reward == env.compute_reward(obs["achieved_goal"], before["desired_goal"], info)
+        assert terminated == env.compute_terminated(obs["achieved_goal"], obs["desired_goal"], info)
+        assert truncated == env.compute_truncated(obs["achieved_goal"], obs["desired_goal"], info)
+        rewarded += reward == 0.0
         success |= info["success"]
         if terminated:
             break
-    assert success
+    assert success and rewarded >= 1
     assert info["subgoals_reached"] == info["subtask"] == 2
     assert info["progress"] == 2, "both ground-truth sub-tasks are physically done"
 
@@ -297,3 +304,18 @@ def test_compute_reward_refuses_goals_of_other_shapes():
     with pytest.raises(ValueError, match="expected achieved_goal and desired_goal of one shape"):
         compute(np.zeros((3, size)), np.zeros((1, size)), {})
     env.close()
+
+
+def test_sb3_her_trains_on_the_registered_env(segmented):
+    from stable_baselines3 import SAC, HerReplayBuffer
+
+    env = gym.make("GazeGoal-OpenCap", goals="gaze", goal_source="demo", dataset=str(segmented),
+                   max_episode_steps=40)
+    # HER samples only from finished episodes: learning starts after the first, at the step limit
+    model = SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, learning_starts=80,
+                replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"},
+                batch_size=32, policy_kwargs={"net_arch": [32, 32]}, seed=0, device="cpu")
+    model.learn(total_timesteps=200)
+    assert model.replay_buffer.size() == 200 and model._n_updates > 0
+    sampled = model.replay_buffer.sample(16)
+    assert set(sampled.rewards.flatten().tolist()) <= {0.0, -1.0}
