@@ -9,6 +9,7 @@ import sys
 from dataclasses import fields
 from pathlib import Path
 
+from . import logs
 from .experiments import (ABLATIONS, POSITION_ONLY, SWEEP_THETA_POS, SWEEP_WINDOWS, ablate, format_table, sweep,
                           write_rows)
 from .features import DEFAULT_PRETRAINED
@@ -175,9 +176,12 @@ def _float_list(text: str) -> tuple[float, ...]:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gazegoal", description=__doc__)
+    common = argparse.ArgumentParser(add_help=False)  # every command's
+    common.add_argument("--verbose", action="store_true", help="also progress notes and robosuite's warnings")
+    common.add_argument("--debug", action="store_true", help="an error's full traceback instead of its one line")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("collect", help="record expert demonstrations with gaze in simulation")
+    p = sub.add_parser("collect", parents=[common], help="record expert demonstrations with gaze in simulation")
     p.add_argument("--task", default="OpenCap")
     p.add_argument("--demos", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
@@ -193,13 +197,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="std of the noise on executed position commands (DART); labels stay clean")
     p.set_defaults(func=_collect)
 
-    p = sub.add_parser("render", help="add stereo images to a dataset by replaying its states")
+    p = sub.add_parser("render", parents=[common], help="add stereo images to a dataset by replaying its states")
     p.add_argument("dataset")
     p.add_argument("--images", default="320x180")
     p.set_defaults(func=_render)
 
     defaults = {f.name: f.default for f in fields(SegmenterConfig)}
-    p = sub.add_parser("segment", help="segment demos into sub-tasks from gaze")
+    p = sub.add_parser("segment", parents=[common], help="segment demos into sub-tasks from gaze")
     p.add_argument("dataset", help="a gazegoal .hdf5 file or a folder of the authors' .h5 demos")
     _add_method_flags(p, defaults)
     p.add_argument("--json", help="write per-demo boundaries, thresholds and status here")
@@ -207,7 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="in an authors' folder, stop at the first file that is not a demo (default: name it, skip it)")
     p.set_defaults(func=_segment)
 
-    p = sub.add_parser("ablate", help="Table I (six settings), accuracy and peer segmenters per dataset")
+    p = sub.add_parser("ablate", parents=[common], help="Table I (six settings), accuracy and peer segmenters per dataset")
     p.add_argument("datasets", nargs="+")
     _add_method_flags(p, defaults, switches=False)
     p.add_argument("--no-peers", action="store_true", help="skip ruptures / uniform / fixed-horizon peers")
@@ -218,7 +222,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", help="also write the rows here")
     p.set_defaults(func=_ablate)
 
-    p = sub.add_parser("sweep", help="window x theta_pos heatmaps (position only, with/without refinement)")
+    p = sub.add_parser("sweep", parents=[common], help="window x theta_pos heatmaps (position only, with/without refinement)")
     p.add_argument("datasets", nargs="+")
     p.add_argument("--windows", type=_int_list, default=SWEEP_WINDOWS, help="comma-separated median windows")
     p.add_argument("--thetas", type=_float_list, default=SWEEP_THETA_POS, help="comma-separated theta_pos (px)")
@@ -227,7 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="sweep", help="folder for the PNG heatmaps and CSVs")
     p.set_defaults(func=_sweep)
 
-    p = sub.add_parser("plot", help="change-score figure (and segmentation strip) of one demo")
+    p = sub.add_parser("plot", parents=[common], help="change-score figure (and segmentation strip) of one demo")
     p.add_argument("dataset")
     p.add_argument("--demo", type=int, default=0, help="demo index")
     _add_method_flags(p, defaults)
@@ -239,9 +243,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    logs.configure(args.verbose)
     try:
         return args.func(args)
     except (ValueError, FileExistsError, PermissionError, FileNotFoundError) as exc:
+        if args.debug:
+            raise
         print(f"gazegoal {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:  # every finished demo and segmentation is already on disk

@@ -265,13 +265,14 @@ def test_wrapper_refuses_an_env_without_dict_observations():
     env.close()
 
 
-@pytest.mark.parametrize("level, shown", [(None, False), ("WARNING", True)])
-def test_robosuite_warnings_are_held_back_unless_asked_for(level, shown):
+@pytest.mark.parametrize("level, verbose, shown", [(None, False, False), ("WARNING", False, True), (None, True, True)])
+def test_robosuite_warnings_are_held_back_unless_asked_for(level, verbose, shown):
     env = {k: v for k, v in os.environ.items() if k != "GAZEGOAL_ROBOSUITE_LOG"} | {"MUJOCO_GL": "egl"}
     if level:
         env["GAZEGOAL_ROBOSUITE_LOG"] = level
-    made = subprocess.run([sys.executable, "-c", "import gymnasium as gym, gazegoal; gym.make('GazeGoal-OpenCap').close()"],
-                          capture_output=True, text=True, env=env, check=False)
+    code = (f"from gazegoal import logs; logs.configure(verbose={verbose}); "
+            "import gymnasium as gym; gym.make('GazeGoal-OpenCap').close()")  # as a command's --verbose does
+    made = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=False)
     assert made.returncode == 0, made.stderr[-2000:]
     assert ("[robosuite WARNING]" in made.stderr) == shown
 

@@ -31,14 +31,18 @@ from __future__ import annotations
 import os
 import sys
 
+from gazegoal import logs
 from gazegoal.training import TrainConfig, parse_config, run
 
 
 def main(argv: list[str] | None = None) -> int:
     config = parse_config(TrainConfig, argv, description=__doc__)
+    logs.configure(config.verbose)
     try:
         run(config)
     except (ValueError, FloatingPointError, FileNotFoundError) as exc:  # DatasetError is a ValueError
+        if config.debug:
+            raise
         print(f"bc.py: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:  # finished stages are on disk; a run resumes from them

@@ -36,6 +36,7 @@ import h5py
 import numpy as np
 
 from gazegoal.dataset import DatasetError
+from gazegoal import logs
 from gazegoal.metrics import wilson
 from gazegoal.pipeline import segment_dataset
 from gazegoal.plots import result_bars
@@ -119,6 +120,7 @@ def segmented_copy(dataset: Path, copy: Path, setting: str, segmentation: dict) 
 
 def main(argv: list[str] | None = None) -> int:
     study, base = parse_args(argv)
+    logs.configure(base.verbose)
     out, runs = Path(study.out), Path(study.runs)
     chosen = [n for n in SETTINGS if study.settings == "all" or key(n) in study.settings.split(",")]
     data_of = {n: runs / f"dataset-{n.removeprefix('gaze-')}.hdf5" if n in SEGMENTER_VARIANTS else Path(base.dataset)
@@ -142,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
         configs = [config for _, config in grid]
         results = run_all(configs, study.ray) if study.ray else [run(config) for config in configs]
     except (DatasetError, FloatingPointError, ValueError) as exc:
+        if base.debug:
+            raise
         print(f"compare.py: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:  # finished runs are on disk; the same command resumes

@@ -81,6 +81,8 @@ class TrainConfig:
     out: str = arg("runs", "folder of the run folders")
     ray: str = arg("", "evaluate in chunks on Ray: --ray (a local instance) or --ray ADDRESS (a cluster: auto, "
                        "HOST:6379, ray://HOST:10001); the same episodes as without", const="local")
+    verbose: bool = arg(False, "also progress notes and robosuite's warnings on stderr")
+    debug: bool = arg(False, "an error's full traceback instead of its one line")
 
     def __post_init__(self):
         self.dataset = self.dataset or default_dataset(self.task, self.demos)

@@ -4,6 +4,7 @@ segment, render, split), and the demos as tensors (every step relabelled with it
 from __future__ import annotations
 
 import json
+import logging
 import os
 from pathlib import Path
 
@@ -18,6 +19,8 @@ from gazegoal.pipeline import segment_dataset
 from gazegoal.segment import SegmenterConfig
 
 from .config import TrainConfig, default_dataset
+
+log = logging.getLogger(__name__)
 
 
 def ensure_dataset(config: TrainConfig) -> Path:
@@ -79,7 +82,7 @@ def relabel(path: Path, names: list[str], scheme: str, horizon: int, obs_space: 
     step, and its next ``chunk`` actions flattened (the last action repeated past a demo's end)."""
     episodes, skipped = load_episodes(path, space, scheme if scheme != "none" else "final", names=names)
     if skipped:
-        print(f"skipped {skipped} demos with an invalid segmentation")
+        log.warning("%s: skipped %d demos with an invalid segmentation", path, skipped)
     if goal_images != "none":
         attach_goal_images(path, episodes, scheme, goal_images, horizon, embed)
     obs, achieved, desired, images, actions = [], [], [], [], []

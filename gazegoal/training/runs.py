@@ -28,7 +28,7 @@ from .config import TrainConfig
 # fields that change the rollouts but not the policy: an evaluation of its own in the run's folder
 EVALUATION = ("goal_source", "goal_slack", "eval_episodes", "max_steps", "binary_gripper", "control_loop")
 # fields that change neither the policy nor its rollouts
-IRRELEVANT = ("workers", "videos", "tensorboard", "out", "ray")
+IRRELEVANT = ("workers", "videos", "tensorboard", "out", "ray", "verbose", "debug")
 # those, and fields that change the policy only through the demos (which the data fingerprint covers)
 UNUSED = IRRELEVANT + ("dataset", "demos", "action_noise")
 # fields added after runs were first named enter a name only away from these values, so a run made
