@@ -47,6 +47,14 @@ def _render(args) -> int:
     return 0
 
 
+def _export(args) -> int:
+    from gazegoal.export import export_lerobot
+
+    info = export_lerobot(args.dataset, args.lerobot, subtasks=args.subtasks)
+    print(f"wrote {info['total_episodes']} episodes, {info['total_frames']} frames to {args.lerobot} (LeRobot {info['codebase_version']})")
+    return 0
+
+
 def _check_output(output: str | None, flag: str, inputs: list[str]) -> None:
     """An output that would replace one of the command's inputs is refused before any work."""
     if output and any(Path(output).resolve() == Path(i).resolve() for i in inputs):
@@ -230,6 +238,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--blinks", choices=BLINKS, default=defaults["blinks"], help="as for segment")
     p.add_argument("--out", default="sweep", help="folder for the PNG heatmaps and CSVs")
     p.set_defaults(func=_sweep)
+
+    p = sub.add_parser("export", parents=[common], help="a dataset in another library's layout (LeRobot v3.0)")
+    p.add_argument("dataset")
+    p.add_argument("--lerobot", required=True, metavar="DIR", help="the LeRobot dataset folder to write (new or empty)")
+    p.add_argument("--subtasks", choices=("gaze", "oracle"), default="gaze",
+                   help="each frame's subtask_index from the gaze segmentation or the oracle's sub-tasks")
+    p.set_defaults(func=_export)
 
     p = sub.add_parser("plot", parents=[common], help="change-score figure (and segmentation strip) of one demo")
     p.add_argument("dataset")

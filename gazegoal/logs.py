@@ -8,13 +8,20 @@ robosuite's warnings; ``--debug`` also lets an error's traceback through.
 from __future__ import annotations
 
 import logging
+import sys
 
 from gazegoal.envs import show_robosuite_warnings
 
+_handler = logging.StreamHandler(sys.stderr)  # one, however often a command configures it
+
 
 def configure(verbose: bool = False) -> None:
-    """Route gazegoal's messages to stderr, at INFO when ``verbose``, else WARNING."""
-    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING,
-                        format="%(name)s: %(message)s" if verbose else "%(message)s", force=True)
+    """Send gazegoal's messages to stderr, from INFO when ``verbose``, else from WARNING; the root
+    logger (an application's, pytest's) still receives them."""
+    _handler.setFormatter(logging.Formatter("%(name)s: %(message)s" if verbose else "%(message)s"))
+    logger = logging.getLogger("gazegoal")
+    logger.setLevel(logging.INFO if verbose else logging.WARNING)
+    if _handler not in logger.handlers:
+        logger.addHandler(_handler)
     if verbose:
         show_robosuite_warnings("WARNING")

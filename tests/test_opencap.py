@@ -347,7 +347,7 @@ def test_action_noise_executes_perturbed_commands_and_keeps_clean_labels(env):
     executed, labels = attempt.data["actions"], attempt.data["expert_actions"]
     assert np.abs(executed[:, POSITION_DIMS] - labels[:, POSITION_DIMS]).mean() > 0.03
     others = np.setdiff1d(np.arange(14), POSITION_DIMS)
-    np.testing.assert_array_equal(executed[:, others], labels[:, others])
+    np.testing.assert_array_equal(executed[:, others].astype(np.float32), labels[:, others])  # labels: float32
     states = attempt.data["states"]
 
     def replay(actions):
