@@ -3,8 +3,11 @@
 robosuite's own GymWrapper returns float64 observations under a float32 space, which both
 Gymnasium's and SB3's env checkers reject; this adapter casts, seeds the task's generator from
 ``reset(seed=...)``, and can start an episode from a recorded simulator state
-(``reset(options={"state": ...})``), which is how held-out demos are replayed. A step that
-MuJoCo refuses to simulate truncates the episode instead of raising.
+(``reset(options={"state": ...})``), which is how held-out demos are replayed. A step returns the
+observation robosuite's own step makes, as the recorder stores it: a demo's actions replayed from
+its first state give back its observations bit for bit (re-sampling the sensors after the step
+instead gave values off by up to 1e-2 in joint velocities). A step that MuJoCo refuses to simulate
+truncates the episode instead of raising.
 """
 
 from __future__ import annotations
@@ -44,7 +47,9 @@ class TaskEnv(gym.Env):
         self.gripper_dims = GRIPPER_DIMS
 
     def _observe(self) -> dict:
-        obs = self.task._get_observations(force_update=True)
+        return self._cast(self.task._get_observations(force_update=True))
+
+    def _cast(self, obs: dict) -> dict:
         return {k: np.atleast_1d(np.asarray(obs[k], dtype=np.float32)) for k in self.task.policy_keys()}
 
     def reset(self, *, seed=None, options=None):
@@ -70,7 +75,7 @@ class TaskEnv(gym.Env):
                     "error": f"action: expected finite values, got {action.tolist()}"}
             return self._last, 0.0, False, True, info
         try:
-            self.task.step(action)
+            observed, *_ = self.task.step(action)
         except mujoco.FatalError as error:
             # a policy can drive the scene where MuJoCo gives up (seen: more contacts for one geom
             # pair than mj_maxContact); that episode fails, the evaluation around it goes on. The
@@ -83,7 +88,7 @@ class TaskEnv(gym.Env):
         while self._progress < n_subtasks and self.task.subtask_complete(self._progress):
             self._progress += 1
         info = {"success": success, "unstable": unstable, "progress": self._progress}
-        self._last = self._observe()
+        self._last = self._cast(observed)
         return self._last, float(success), success, unstable, info
 
     def render(self):

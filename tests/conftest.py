@@ -45,12 +45,14 @@ def assert_rerendered_images_equal_live(path, copy, eye: str) -> None:
 
 def assert_robomimic_layout_and_exact_replay(path) -> None:
     """What robomimic's readers and a replay need of a collected file: float64 actions that, executed
-    from each demo's first state in a fresh environment, give back its states bit for bit; every
-    observation's next_obs; the masks of the default split; no half-written demo in data/."""
+    from each demo's first state in a fresh environment, give back its states bit for bit (and, in
+    the Gymnasium view, its observations); every observation's next_obs; the masks of the default
+    split; no half-written demo in data/."""
     import h5py
     import numpy as np
 
     from gazegoal.dataset import UNFINISHED, demo_keys, split_demos
+    from gazegoal.envs.gym_env import TaskEnv
     from gazegoal.envs.tasks import make_task
 
     with h5py.File(path) as f:
@@ -76,3 +78,15 @@ def assert_robomimic_layout_and_exact_replay(path) -> None:
             assert all(np.isfinite(group["next_obs"][name][-1]).all() for name in group["obs"] if name != "gaze")
             assert env._check_success()
         env.close()
+        # the Gymnasium view a policy is evaluated in sees what the demos recorded, bit for bit
+        gym_env = TaskEnv(str(f["data"].attrs["task"]))
+        for key in keys:
+            group = f["data"][key]
+            obs, _ = gym_env.reset(seed=0, options={"state": np.asarray(group["states"][0])})
+            for name, value in obs.items():
+                np.testing.assert_array_equal(value, group["obs"][name][0], err_msg=f"{key} reset {name}")
+            for t, action in enumerate(np.asarray(group["actions"])):
+                obs, *_ = gym_env.step(action)
+                for name, value in obs.items():
+                    np.testing.assert_array_equal(value, group["next_obs"][name][t], err_msg=f"{key} step {t} {name}")
+        gym_env.close()
