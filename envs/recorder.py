@@ -28,7 +28,7 @@ import numpy as np
 import robosuite
 from tqdm import tqdm
 
-from gazegoal.dataset import DatasetError, demo_keys, open_dataset, write_demo
+from gazegoal.dataset import DatasetError, demo_keys, open_dataset, write_demo, writing
 
 from .base import CONTROL_FREQ, NOMINAL_FRAME
 from .control import DEFAULT_LOOP, EXACT_LOOPS
@@ -208,8 +208,15 @@ def collect(
         raise FileExistsError(f"{out} exists; pass --resume to continue it or choose another path")
     if not out.parent.exists() or not os.access(out.parent, os.W_OK):
         raise PermissionError(f"cannot write {out}: {out.parent} is missing or not writable")
-    if resume and out.exists():
-        _set_aside_if_unreadable(out)
+    with writing(out):  # before anything is moved aside or appended: a second collection is refused
+        if resume and out.exists():
+            _set_aside_if_unreadable(out)
+        return _record(out, task, demos, seed, workers, image_size, profile, action_noise, control_loop)
+
+
+def _record(out: Path, task: str, demos: int, seed: int, workers: int, image_size, profile: OperatorProfile,
+            action_noise: float, control_loop: str) -> dict:
+    """The collection itself, into a file this process holds the write lock of."""
     meta = {
         "task": task,
         "seed": seed,
@@ -276,7 +283,7 @@ def render_dataset(path: str | Path, image_size: tuple[int, int]) -> int:
     """
     path = Path(path)
     frames = 0
-    with open_dataset(path, "a") as f:
+    with writing(path), open_dataset(path, "a") as f:
         keys = demo_keys(f)
         if not keys:
             raise ValueError(f"{path}: the dataset holds no complete demo")

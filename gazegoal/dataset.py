@@ -29,11 +29,13 @@ from __future__ import annotations
 
 import json
 import logging
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
 import numpy as np
+from filelock import FileLock, Timeout
 
 log = logging.getLogger(__name__)
 
@@ -77,6 +79,27 @@ def open_dataset(path: str | Path, mode: str = "r") -> h5py.File:
         return h5py.File(path, mode)
     except OSError as exc:
         raise DatasetError(f"{path}: not a readable HDF5 file ({str(exc).splitlines()[0]})") from None
+
+
+@contextmanager
+def writing(path: str | Path):
+    """Hold the dataset's own write lock (``<file>.lock`` beside it) while a block writes it.
+
+    HDF5 refuses a second writer only where its file locking is on; on the network file systems of
+    clusters it is often off (``HDF5_USE_FILE_LOCKING=FALSE``), and two writers then corrupt the
+    file. Every gazegoal command that writes a dataset (collect, segment, render) holds this lock,
+    so a second one is refused at once, naming the file; readers are not held back.
+    """
+    lock = FileLock(f"{path}.lock")
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        raise DatasetError(f"{path}: in use by another process writing it (a collection, segmentation or "
+                           f"render); run this once it has finished") from None
+    try:
+        yield
+    finally:
+        lock.release()
 
 
 def demo_keys(f: h5py.File) -> list[str]:
@@ -238,7 +261,7 @@ def write_boundaries(path: str | Path, results: dict[str, "object"], params: dic
                 if result.ok:
                     f.create_dataset("change_steps", data=np.asarray(result.boundaries, dtype=np.int64))
         return
-    with open_dataset(path, "a") as f:
+    with writing(path), open_dataset(path, "a") as f:
         for name, result in results.items():
             group = f["data"][name]
             if "subtask_boundaries" in group:

@@ -1,5 +1,6 @@
 """Reading and writing both dataset formats."""
 
+import os
 import subprocess
 import sys
 
@@ -72,3 +73,22 @@ def test_import_registers_the_tasks_with_robosuite_without_importing_it():
             "use_object_obs=True, use_camera_obs=False, camera_depths=False); print(type(env).__name__)")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0 and result.stdout.split()[-1] == "WrapCandy", result.stderr[-2000:]
+
+
+def test_a_second_writer_is_refused_where_hdf5_locking_is_off(dataset, tmp_path):
+    from gazegoal.dataset import writing
+
+    path, _ = dataset
+    copy = tmp_path / "copy.hdf5"
+    copy.write_bytes(path.read_bytes())
+    before = copy.read_bytes()
+    env = {**os.environ, "HDF5_USE_FILE_LOCKING": "FALSE"}
+    commands = [["segment", str(copy), "--no-feat"], ["render", str(copy), "--images", "32x18"],
+                ["collect", "--demos", "3", "--seed", "3", "--out", str(copy), "--resume", "--no-images"]]
+    with writing(copy):  # as a collection appending to it would
+        for argv in commands:
+            result = subprocess.run([sys.executable, "-m", "gazegoal.cli", *argv], capture_output=True, text=True,
+                                    env=env, timeout=300)
+            assert result.returncode == 2 and "in use by another process writing it" in result.stderr, argv
+            assert len(result.stderr.strip().splitlines()) == 1 and copy.read_bytes() == before, argv
+    assert not (tmp_path / "copy.hdf5.unreadable").exists()
