@@ -178,12 +178,12 @@ def load_demos(path: str | Path, images: bool = False, strict: bool = False) -> 
         keys = demo_keys(f)
         if not keys:
             raise DatasetError(f"{path}: the dataset holds no complete demo")
-        frame = tuple(int(v) for v in f["data"].attrs.get("nominal_frame", NOMINAL_FRAME))
+        frame = _frame(path, f["data"].attrs.get("nominal_frame", NOMINAL_FRAME))
         for key in keys:
             group = f["data"][key]
             if "obs/gaze" not in group:
                 raise DatasetError(f"{path}: data/{key} has no obs/gaze")
-            gaze = np.asarray(group["obs/gaze"], dtype=np.float64)
+            gaze = _gaze(path, f"data/{key}/obs/gaze", group["obs/gaze"])
             left = right = None
             if images:
                 if "obs/stereo_left_image" not in group:
@@ -200,11 +200,37 @@ def load_demos(path: str | Path, images: bool = False, strict: bool = False) -> 
                     frame=frame,
                     left_images=left,
                     right_images=right,
-                    gaze_phase=np.asarray(group["gaze_phase"]) if "gaze_phase" in group else None,
-                    subtask=np.asarray(group["subtask"]) if "subtask" in group else None,
+                    gaze_phase=_labels(path, f"data/{key}/gaze_phase", group, len(gaze)),
+                    subtask=_labels(path, f"data/{key}/subtask", group, len(gaze)),
                 )
             )
     return demos
+
+
+def _frame(path: Path, value) -> tuple[int, int]:
+    size = np.asarray(value)
+    if size.shape != (2,) or not np.issubdtype(size.dtype, np.number) or not (size > 0).all():
+        raise DatasetError(f"{path}: data attribute nominal_frame: expected [width, height] in pixels, got {value!r}")
+    return int(size[0]), int(size[1])
+
+
+def _gaze(path: Path, key: str, dataset: h5py.Dataset) -> np.ndarray:
+    if len(dataset.shape) != 2 or dataset.shape[1] != 4 or not np.issubdtype(dataset.dtype, np.number):
+        raise DatasetError(f"{path}: {key}: expected numbers of shape (T, 4) [lx, ly, rx, ry], got "
+                           f"{dataset.dtype} of shape {dataset.shape}")
+    return np.asarray(dataset, dtype=np.float64)
+
+
+def _labels(path: Path, key: str, group: h5py.Group, length: int) -> np.ndarray | None:
+    """A per-step integer label (ground truth), None where the file has none."""
+    name = key.rsplit("/", 1)[1]
+    if name not in group:
+        return None
+    labels = group[name]
+    if labels.shape != (length,) or not np.issubdtype(labels.dtype, np.integer):
+        raise DatasetError(f"{path}: {key}: expected {length} integers (one per gaze step), got {labels.dtype} "
+                           f"of shape {labels.shape}")
+    return np.asarray(labels)
 
 
 def load_authors_folder(folder: Path, images: bool = False, strict: bool = False) -> list[Demo]:
@@ -236,7 +262,9 @@ def _authors_demo(file: Path, images: bool) -> Demo:
         if missing:
             raise DatasetError(f"{file}: no {missing[0]!r} dataset (the released code's demos hold gaze, left_img "
                                f"and right_img)")
-        gaze = np.asarray(f["gaze"], dtype=np.float64)
+        gaze = _gaze(file, "gaze", f["gaze"])
+        if len(f["left_img"].shape) != 4:
+            raise DatasetError(f"{file}: left_img: expected images of shape (T, H, W, 3), got {f['left_img'].shape}")
         height, width = f["left_img"].shape[1:3]
         left = right = None
         if images:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .dataset import load_demos, write_boundaries
+from .dataset import DatasetError, load_demos, write_boundaries
 from .features import DEFAULT_PRETRAINED
 from .metrics import TOLERANCE, accuracy, ground_truth, minority
 from .segment import GazeSegmenter, SegmenterConfig, filter_gaze
@@ -87,7 +87,10 @@ def segment_dataset(path, config: SegmenterConfig, clip_pretrained=DEFAULT_PRETR
     if config.use_feat:
         features = compute_features(demos, config, clip_pretrained, cache_dir=feature_cache_dir(path))
     segmenter = GazeSegmenter(config)
-    scores = segmenter.scores(demos, features)
+    try:
+        scores = segmenter.scores(demos, features)
+    except ValueError as exc:  # a demo the segmenter cannot take (too short, no gaze at all): name the file
+        raise DatasetError(f"{path}: {exc}") from None
     segmenter.fit(demos, scores=scores)
     results = segmenter.predict(demos, scores=scores)
     names = [d.name for d in demos]
