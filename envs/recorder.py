@@ -236,6 +236,7 @@ def _record(out: Path, task: str, demos: int, seed: int, workers: int, image_siz
             data.attrs["nominal_frame"] = list(NOMINAL_FRAME)
             data.attrs["control_freq"] = CONTROL_FREQ
             data.attrs["env_args"] = json.dumps(env_args(task, image_size or (320, 180)))
+            f.flush()  # a file killed before its first demo is then an empty dataset, not an unreadable one
         done = demo_keys(f)
         next_seed = max((int(f["data"][k].attrs["seed"]) for k in done), default=seed - 1) + 1
         attempts = int(f["data"].attrs.get("attempts", 0))

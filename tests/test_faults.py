@@ -1,0 +1,102 @@
+"""Fault injection: collection and segmentation killed at random points lose nothing finished.
+
+The process is ended with ``os._exit`` (no cleanup, no HDF5 close: what SIGKILL or a power cut
+does) at the k-th dataset it creates, k drawn from a seeded generator over the writes the job
+makes. After each kill the file must open, hold every demo finished before it unchanged, and the
+same command must complete the job with the data an uninterrupted run makes.
+"""
+
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from gazegoal.dataset import demo_keys
+
+DIE_AT = """
+import os, sys
+import h5py
+from gazegoal.cli import main
+
+calls = 0
+create = h5py.Group.create_dataset
+
+def create_or_die(self, *args, **kwargs):
+    global calls
+    calls += 1
+    if calls == {k}:
+        os._exit(137)
+    return create(self, *args, **kwargs)
+
+h5py.Group.create_dataset = create_or_die
+sys.exit(main({argv!r}))
+"""
+
+
+def run_killed(argv: list[str], k: int) -> int:
+    code = DIE_AT.format(k=k, argv=argv)
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600).returncode
+
+
+def recordings(path) -> dict:
+    """Every recorded array of every complete demo (the segmentation left out)."""
+    out = {}
+    with h5py.File(path) as f:
+        for key in demo_keys(f):
+            def add(name, item, key=key):
+                if isinstance(item, h5py.Dataset) and name != "subtask_boundaries":
+                    out[f"{key}/{name}"] = np.asarray(item)
+            f["data"][key].visititems(add)
+    return out
+
+
+def assert_same(a: dict, b: dict) -> None:
+    assert sorted(a) == sorted(b)
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_a_collection_killed_anywhere_resumes_to_the_same_file(tmp_path):
+    from gazegoal.envs.recorder import collect
+
+    argv = ["collect", "--demos", "2", "--seed", "30", "--no-images"]
+    reference = tmp_path / "reference.hdf5"
+    collect("OpenCap", demos=2, seed=30, out=reference)
+    expected = recordings(reference)
+    writes = len(expected) + 2  # each demo's datasets, and the masks after it
+    rng = np.random.default_rng(0)
+    # one kill point in each demo
+    for trial, k in enumerate([rng.integers(1, writes // 2), rng.integers(writes // 2, writes)]):
+        out = tmp_path / f"killed_{trial}.hdf5"
+        assert run_killed([*argv, "--out", str(out)], int(k)) == 137
+        with h5py.File(out) as f:  # it opens, and holds what was finished
+            kept = len(demo_keys(f))
+        finished = recordings(out)
+        assert_same(finished, {name: expected[name] for name in finished})
+        assert kept == len({name.split("/")[0] for name in finished})
+        assert subprocess.run([sys.executable, "-m", "gazegoal.cli", *argv, "--out", str(out), "--resume"],
+                              capture_output=True, timeout=600).returncode == 0
+        assert_same(recordings(out), expected)
+
+
+def test_a_segmentation_killed_anywhere_keeps_the_recordings_and_runs_again(dataset, tmp_path):
+    from gazegoal.cli import main
+
+    path, _ = dataset
+    clean = tmp_path / "clean.hdf5"
+    clean.write_bytes(path.read_bytes())
+    assert main(["segment", str(clean), "--no-feat"]) == 0
+    with h5py.File(clean) as f:
+        boundaries = {k: np.asarray(f["data"][k]["subtask_boundaries"]) for k in demo_keys(f)}
+    expected = recordings(path)
+    for k in range(1, len(boundaries) + 1):  # each demo's boundaries is one dataset written
+        copy = tmp_path / f"killed_{k}.hdf5"
+        copy.write_bytes(path.read_bytes())
+        assert run_killed(["segment", str(copy), "--no-feat"], k) == 137
+        assert_same(recordings(copy), expected)
+        assert main(["segment", str(copy), "--no-feat"]) == 0
+        with h5py.File(copy) as f:
+            for key, bounds in boundaries.items():
+                np.testing.assert_array_equal(f["data"][key]["subtask_boundaries"], bounds)
