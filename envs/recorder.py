@@ -208,7 +208,7 @@ def collect(
         raise FileExistsError(f"{out} exists; pass --resume to continue it or choose another path")
     if not out.parent.exists() or not os.access(out.parent, os.W_OK):
         raise PermissionError(f"cannot write {out}: {out.parent} is missing or not writable")
-    with writing(out):  # before anything is moved aside or appended: a second collection is refused
+    with writing(out, create=True):  # before anything is moved aside or appended: a second collection is refused
         if resume and out.exists():
             _set_aside_if_unreadable(out)
         return _record(out, task, demos, seed, workers, image_size, profile, action_noise, control_loop)

@@ -82,14 +82,17 @@ def open_dataset(path: str | Path, mode: str = "r") -> h5py.File:
 
 
 @contextmanager
-def writing(path: str | Path):
+def writing(path: str | Path, create: bool = False):
     """Hold the dataset's own write lock (``<file>.lock`` beside it) while a block writes it.
 
     HDF5 refuses a second writer only where its file locking is on; on the network file systems of
     clusters it is often off (``HDF5_USE_FILE_LOCKING=FALSE``), and two writers then corrupt the
     file. Every gazegoal command that writes a dataset (collect, segment, render) holds this lock,
-    so a second one is refused at once, naming the file; readers are not held back.
+    so a second one is refused at once, naming the file; readers are not held back. Unless
+    ``create``, a missing or unreadable dataset is named before any lock file is made beside it.
     """
+    if not create:
+        open_dataset(path).close()
     lock = FileLock(f"{path}.lock")
     try:
         lock.acquire(timeout=0)

@@ -84,6 +84,7 @@ def test_bc_with_stereo_image_goals(data, tmp_path):
         (["--valid-fraction", "1"], "--valid-fraction: expected a number in (0, 1), got 1.0"),
         (["--control-loop", "quick"], "--control-loop: expected one of lean, fast, stock, got 'quick'"),
         (["--demos", "0"], "--demos: expected an integer >= 1, got 0"),
+        (["--workers", "100"], "--workers: expected 1 to "),
         (["--image-size", "12by4"], "--image-size: bad image size '12by4'"),
         (["--goals", "oracle", "--goal-source", "demo", "--goal-images", "clip", "--clip-pretrained", "missing.pt"],
          "--clip-pretrained: expected an open_clip tag or a checkpoint file, got 'missing.pt', which does not exist"),

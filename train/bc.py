@@ -33,12 +33,15 @@ import sys
 
 from gazegoal import logs
 from gazegoal.training import TrainConfig, parse_config, run
+from gazegoal.training.config import check_local_workers
 
 
 def main(argv: list[str] | None = None) -> int:
     config = parse_config(TrainConfig, argv, description=__doc__)
     logs.configure(config.verbose)
     try:
+        if not config.ray:
+            check_local_workers(config.workers)
         run(config)
     except (ValueError, FloatingPointError, FileNotFoundError) as exc:  # DatasetError is a ValueError
         if config.debug:

@@ -42,7 +42,7 @@ from gazegoal.pipeline import segment_dataset
 from gazegoal.plots import result_bars
 from gazegoal.segment import SegmenterConfig
 from gazegoal.training import TrainConfig, run
-from gazegoal.training.config import add_fields, arg, build
+from gazegoal.training.config import add_fields, arg, build, check_local_workers
 from gazegoal.training.cluster import connect, run_all
 from gazegoal.training.data import ensure_dataset, ensure_images, ensure_segmentation, split
 
@@ -131,6 +131,8 @@ def main(argv: list[str] | None = None) -> int:
                 for name in chosen for seed in range(study.seeds)]
         if study.ray:
             connect(study.ray)
+        else:
+            check_local_workers(base.workers)
         out.mkdir(parents=True, exist_ok=True)
         runs.mkdir(parents=True, exist_ok=True)
         dataset = ensure_dataset(replace(base, seed=0))  # collected once, before any copy is made of it
