@@ -22,6 +22,7 @@ class TaskSpec:
     name: str
     module: str  # the module of gazegoal.envs that defines the class of that name
     max_episode_steps: int  # about 1.5x the task's longest demo
+    instruction: str  # what the operator does, in words (LeRobot's task description)
 
     @property
     def cls(self):
@@ -29,9 +30,9 @@ class TaskSpec:
 
 
 TASKS = {spec.name: spec for spec in (
-    TaskSpec("OpenCap", "opencap", 400),
-    TaskSpec("MoveFlask", "moveflask", 300),
-    TaskSpec("WrapCandy", "wrapcandy", 600),
+    TaskSpec("OpenCap", "opencap", 400, "hold the bottle with one hand, unscrew and lift its cap with the other"),
+    TaskSpec("MoveFlask", "moveflask", 300, "pick the flask up and place it in the target slot"),
+    TaskSpec("WrapCandy", "wrapcandy", 600, "place the candy on the wrapper, then fold the wrapper's corner over it"),
 )}
 
 

@@ -32,15 +32,11 @@ import numpy as np
 from tqdm import tqdm
 
 from .dataset import DatasetError, demo_keys, open_dataset
+from .envs.tasks import TASKS
 
 CODEBASE_VERSION = "v3.0"
 QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
 SUBTASK_SOURCES = ("gaze", "oracle")
-INSTRUCTIONS = {
-    "OpenCap": "hold the bottle with one hand, unscrew and lift its cap with the other",
-    "MoveFlask": "pick the flask up and place it in the target slot",
-    "WrapCandy": "place the candy on the wrapper, then fold the wrapper's corner over it",
-}
 CAMERAS = {"observation.images.head_left": "obs/stereo_left_image", "observation.images.head_right": "obs/stereo_right_image"}
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
@@ -90,7 +86,7 @@ def _write(path: Path, partial: Path, subtasks: str) -> dict:
                          frame_index=np.arange(length), episode_index=np.full(length, index),
                          index=np.arange(start, start + length), task_index=np.zeros(length, dtype=np.int64))
             frames.append(frame)
-            episode = {"episode_index": index, "tasks": [INSTRUCTIONS[task]], "length": length,
+            episode = {"episode_index": index, "tasks": [TASKS[task].instruction], "length": length,
                        "data/chunk_index": 0, "data/file_index": 0,
                        "dataset_from_index": start, "dataset_to_index": start + length,
                        "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0}
@@ -114,7 +110,7 @@ def _write(path: Path, partial: Path, subtasks: str) -> dict:
     _parquet(pd.DataFrame({name: list(values) if values.ndim > 1 else values for name, values in columns.items()}),
              partial / DATA_PATH.format(chunk_index=0, file_index=0))
     _parquet(pd.DataFrame(episodes), partial / EPISODES_PATH)
-    _parquet(pd.DataFrame({"task_index": [0]}, index=pd.Index([INSTRUCTIONS[task]], name="task")),
+    _parquet(pd.DataFrame({"task_index": [0]}, index=pd.Index([TASKS[task].instruction], name="task")),
              partial / "meta/tasks.parquet")
     _parquet(pd.DataFrame({"subtask_index": range(len(names))}, index=pd.Index(names, name="subtask")),
              partial / "meta/subtasks.parquet")

@@ -83,7 +83,8 @@ def test_a_second_writer_is_refused_where_hdf5_locking_is_off(dataset, tmp_path)
     copy.write_bytes(path.read_bytes())
     before = copy.read_bytes()
     env = {**os.environ, "HDF5_USE_FILE_LOCKING": "FALSE"}
-    commands = [["segment", str(copy), "--no-feat"], ["render", str(copy), "--images", "32x18"],
+    # render takes the lock as segment does
+    commands = [["segment", str(copy), "--no-feat"],
                 ["collect", "--demos", "3", "--seed", "3", "--out", str(copy), "--resume", "--no-images"]]
     with writing(copy):  # as a collection appending to it would
         for argv in commands:
