@@ -76,23 +76,21 @@ def run_episode(env, seed: int, profile: OperatorProfile, images: bool, action_n
     rec: dict[str, list] = {k: [] for k in ("states", "actions", "expert_actions", "rewards", "subtask",
                                             "gaze_landmark", "gaze_phase")}
     rec["obs/gaze"] = []
-    obs_keys = None
     obs = env._get_observations(force_update=True)
+    obs_keys = [k for k, v in obs.items() if np.ndim(v) <= 1]  # robosuite squeezes 1-vectors
+
+    def observed(obs: dict) -> dict:
+        """What is recorded of an observation (after a forward pass: the cameras see its state)."""
+        out = {f"obs/{key}": np.atleast_1d(np.asarray(obs[key], dtype=np.float32)) for key in obs_keys}
+        if images:
+            out["obs/stereo_left_image"], out["obs/stereo_right_image"] = env.render_stereo()
+        return out
+
     while not expert.done and len(rec["actions"]) < MAX_STEPS:
         env.sim.forward()  # positions of the state about to be recorded, for eyes and cameras
         rec["states"].append(env.get_state())
-        if obs_keys is None:
-            obs_keys = [k for k, v in obs.items() if np.ndim(v) <= 1]  # robosuite squeezes 1-vectors
-            for key in obs_keys:
-                rec[f"obs/{key}"] = []
-            if images:
-                rec["obs/stereo_left_image"], rec["obs/stereo_right_image"] = [], []
-        for key in obs_keys:
-            rec[f"obs/{key}"].append(np.atleast_1d(np.asarray(obs[key], dtype=np.float32)))
-        if images:
-            left, right = env.render_stereo()
-            rec["obs/stereo_left_image"].append(left)
-            rec["obs/stereo_right_image"].append(right)
+        for key, value in observed(obs).items():
+            rec.setdefault(key, []).append(value)
         action = expert.act()
         gaze, landmark, phase = oracle.step(expert.subtask)
         rec["subtask"].append(min(expert.subtask, len(env.subtasks) - 1))
@@ -113,10 +111,7 @@ def run_episode(env, seed: int, profile: OperatorProfile, images: bool, action_n
     data = {k: np.asarray(v) for k, v in rec.items()}
     # robomimic's next_obs: the observation after each action, the last one after the final action
     env.sim.forward()
-    final = {"obs/gaze": oracle.step(expert.subtask)[0]} | {
-        f"obs/{key}": np.atleast_1d(np.asarray(obs[key], dtype=np.float32)) for key in obs_keys}
-    if images:
-        final["obs/stereo_left_image"], final["obs/stereo_right_image"] = env.render_stereo()
+    final = {"obs/gaze": oracle.step(expert.subtask)[0]} | observed(obs)
     for key, last in final.items():
         data["next_" + key] = np.concatenate([data[key][1:], np.asarray(last, dtype=data[key].dtype)[None]])
     data["rewards"] = data["rewards"].astype(np.float32)
@@ -147,6 +142,14 @@ def env_args(task: str, image_size: tuple[int, int]) -> dict:
     **env_kwargs)``)."""
     return {"env_name": task, "type": 1, "env_version": robosuite.__version__,
             "env_kwargs": {"image_size": list(image_size)}}
+
+
+def check_local_workers(workers: int) -> None:
+    """Processes run on this machine: 1 to one per core (each env process takes about 450 MB;
+    ``--workers 100`` would start a hundred). On Ray a task's workers are its CPUs there."""
+    cores = os.cpu_count() or 1
+    if not 1 <= workers <= cores:
+        raise ValueError(f"--workers: expected 1 to {cores} (the cores here), got {workers}")
 
 
 def _set_aside_if_unreadable(out: Path) -> None:
@@ -193,12 +196,12 @@ def collect(
     checks = [  # (flag, value, holds, what is accepted)
         ("--demos", demos, demos >= 1, "an integer >= 1"),
         ("--seed", seed, seed >= 0, "an integer >= 0"),
-        ("--workers", workers, 1 <= workers <= (os.cpu_count() or 1), f"1 to {os.cpu_count()} (the cores here)"),
         ("--action-noise", action_noise, math.isfinite(action_noise) and action_noise >= 0, "a finite number >= 0"),
     ]
     for name, value, holds, accepted in checks:
         if not holds:
             raise ValueError(f"{name}: expected {accepted}, got {value}")
+    check_local_workers(workers)
     # the task is named before any work: the workers would otherwise fail every attempt, forever
     task_operator = task_class(task).operator
     if not isinstance(profile, OperatorProfile):  # a preset's name, by default the task's operator

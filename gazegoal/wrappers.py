@@ -259,15 +259,11 @@ class SubgoalWrapper(EntryPointWrapper):
     def compute_terminated(self, achieved_goal, desired_goal, info) -> bool | np.ndarray:
         """Whether the task succeeded: its own check, reported in ``info``; the goal vectors do not
         decide it (a batch of infos gives an array)."""
-        if isinstance(info, dict):
-            return bool(info.get("success", False))
-        return np.array([bool(i.get("success", False)) for i in info])
+        return _flag(info, "success")
 
     def compute_truncated(self, achieved_goal, desired_goal, info) -> bool | np.ndarray:
         """Whether the simulation gave up (``info["unstable"]``); the step limit is TimeLimit's."""
-        if isinstance(info, dict):
-            return bool(info.get("unstable", False))
-        return np.array([bool(i.get("unstable", False)) for i in info])
+        return _flag(info, "unstable")
 
     def reset(self, *, seed=None, options=None):
         options = dict(options or {})
@@ -296,6 +292,13 @@ class SubgoalWrapper(EntryPointWrapper):
                 self._desired = self.source.advance(achieved)
         info.update(subtask=self.source.index if self.source else 0, subgoals_reached=self._reached)
         return self._wrap(obs, achieved), reward, terminated, truncated, info
+
+
+def _flag(info, key: str) -> bool | np.ndarray:
+    """``info[key]`` of one step's info, or an array of them for a batch of infos."""
+    if isinstance(info, dict):
+        return bool(info.get(key, False))
+    return np.array([bool(i.get(key, False)) for i in info])
 
 
 class GoalEnvMethods(gym.Wrapper, gym.utils.RecordConstructorArgs):

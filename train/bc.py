@@ -32,8 +32,8 @@ import os
 import sys
 
 from gazegoal import logs
+from gazegoal.envs.recorder import check_local_workers
 from gazegoal.training import TrainConfig, parse_config, run
-from gazegoal.training.config import check_local_workers
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -35,14 +35,15 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from gazegoal.dataset import DatasetError
 from gazegoal import logs
+from gazegoal.dataset import DatasetError
+from gazegoal.envs.recorder import check_local_workers
 from gazegoal.metrics import wilson
 from gazegoal.pipeline import segment_dataset
 from gazegoal.plots import result_bars
 from gazegoal.segment import SegmenterConfig
 from gazegoal.training import TrainConfig, run
-from gazegoal.training.config import add_fields, arg, build, check_local_workers
+from gazegoal.training.config import add_fields, arg, build
 from gazegoal.training.cluster import connect, run_all
 from gazegoal.training.data import ensure_dataset, ensure_images, ensure_segmentation, split
 

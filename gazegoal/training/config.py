@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import math
-import os
 from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 
@@ -42,14 +41,6 @@ def arg(default, help: str, const=None):
     """A configuration field: its default and its help text (``const``: the value of the flag given
     without one)."""
     return field(default=default, metadata={"help": help, "const": const})
-
-
-def check_local_workers(workers: int) -> None:
-    """Processes run on this machine: at most one per core (each env process takes about 450 MB;
-    ``--workers 100`` would start a hundred). On Ray a task's workers are its CPUs there."""
-    cores = os.cpu_count() or 1
-    if workers > cores:
-        raise ValueError(f"--workers: expected 1 to {cores} (the cores here; more with --ray on a cluster), got {workers}")
 
 
 def flag(name: str) -> str:
