@@ -20,6 +20,9 @@ from scipy.spatial.transform import Rotation
 
 POS_SCALE = 0.05  # OSC_POSE output_max for position (m per step at action 1)
 ROT_SCALE = 0.5  # ... and for rotation (rad per step)
+# a hand that has come no closer than this over a move's ``stall`` steps is pushing against
+# something (a flap resting on what it covers): a person stops there rather than keep pressing
+STALL_PROGRESS = 0.001
 
 
 Target = Callable[[object], tuple[np.ndarray, np.ndarray]]
@@ -37,6 +40,7 @@ class Move:
     rot_tol: float = 0.08
     pause: int = 0
     max_steps: int = 60
+    stall: int = 0  # move on after this many steps without coming STALL_PROGRESS closer (0: never)
 
 
 @dataclass
@@ -89,6 +93,7 @@ class Expert:
         self._elapsed = 0
         self._streak = 0
         self._target = None
+        self._closest, self._stalled = np.inf, 0
 
     @property
     def done(self) -> bool:
@@ -99,6 +104,7 @@ class Expert:
         self._started = False
         self._elapsed = 0
         self._streak = 0
+        self._closest, self._stalled = np.inf, 0
 
     def _arm_action(self, arm: int, pos: np.ndarray, mat: np.ndarray, speed: float) -> np.ndarray:
         dpos = np.clip((pos - self.env.eef_pos(arm)) / POS_SCALE, -speed, speed)
@@ -122,7 +128,12 @@ class Expert:
                 reached = err < step.tol and rot_err < step.rot_tol
                 if reached:
                     self._streak += 1
-                if self._streak > step.pause or self._elapsed >= step.max_steps:
+                if err < self._closest - STALL_PROGRESS:
+                    self._closest, self._stalled = err, 0
+                else:
+                    self._stalled += 1
+                stalled = step.stall and self._stalled >= step.stall
+                if self._streak > step.pause or self._elapsed >= step.max_steps or stalled:
                     self._advance()
                     continue
                 moving_arm, speed = step.arm, step.speed

@@ -220,7 +220,7 @@ class MoveFlask(DualArmTask):
             Move(0, lambda env: over_target(env, lift), grip=1,
                  speed=self.jitter(rng, speed) * 0.6, tol=0.004, pause=self.pause(rng)),
             Move(0, lambda env: over_target(env, 0.0), grip=1,
-                 speed=self.jitter(rng, speed) * 0.4, tol=0.004, pause=2),
+                 speed=self.jitter(rng, speed) * 0.4, tol=0.006, pause=2),
             Move(0, lambda env: (env.eef_pos(0), side), grip=-1, pause=6),
             Move(0, lambda env: (env.eef_pos(0) + np.array([0.0, -back, 0.02]), side), grip=-1,
                  speed=self.jitter(rng, speed)),

@@ -317,11 +317,11 @@ class WrapCandy(DualArmTask):
         ]
         for theta in np.linspace(np.deg2rad(12), arc_end, arc_steps)[1:]:
             plan.append(Move(1, arc_pose(theta), grip=1,
-                             speed=self.jitter(rng, speed) * 0.6, tol=0.008, max_steps=25))
+                             speed=self.jitter(rng, speed) * 0.6, tol=0.015, max_steps=25, stall=4))
         plan += [
             Move(1, lambda env: (env.eef_pos(1), env.eef_mat(1)), grip=-1, pause=5),
             Move(1, lambda env: (env.eef_pos(1) + np.array([0, 0, 0.06]), env.eef_mat(1)), grip=-1,
-                 speed=self.jitter(rng, speed)),
+                 speed=self.jitter(rng, speed), stall=4),
             Confirm(lambda env: env._check_success(), steps=2),
             Wait(int(rng.integers(3, 8))),
         ]
