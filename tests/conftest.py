@@ -25,6 +25,18 @@ def dataset(tmp_path_factory):
     return out, summary
 
 
+@pytest.fixture(scope="session")
+def test_set(tmp_path_factory):
+    """One OpenCap demo from the test seeds: what runs with demo goals are evaluated on after
+    rollouts on the validation demos chose their checkpoint."""
+    from gazegoal.envs.recorder import collect
+    from gazegoal.training.config import TEST_SEED
+
+    out = tmp_path_factory.mktemp("test-set") / "opencap-test.hdf5"
+    collect("OpenCap", demos=1, seed=TEST_SEED, out=out, action_noise=0.1)
+    return out
+
+
 def assert_rerendered_images_equal_live(path, copy, eye: str) -> None:
     """Delete one eye's recorded images (and next images) from a copy of ``path``, render them again
     from the stored states, and require the very same pixels."""

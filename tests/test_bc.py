@@ -28,10 +28,11 @@ def data(dataset, tmp_path_factory):
 
 
 @pytest.mark.parametrize("goals", ["gaze", "oracle", "fixed", "final", "none"])
-def test_bc_runs_end_to_end_for_every_scheme(data, tmp_path, goals):
+def test_bc_runs_end_to_end_for_every_scheme(data, test_set, tmp_path, goals):
     out = tmp_path / "runs"
     flags = ["--goals", goals, "--dataset", str(data), "--epochs", "2", "--eval-episodes", "2", "--max-steps", "15",
-             "--workers", "1", "--out", str(out), "--goal-source", "demo" if goals in ("gaze", "none") else "learned"]
+             "--workers", "1", "--out", str(out), "--test-dataset", str(test_set),
+             "--goal-source", "demo" if goals in ("gaze", "none") else "learned"]
     result = bc(*flags)
     assert result.returncode == 0, result.stderr[-2000:]
     (run,) = out.iterdir()
@@ -40,6 +41,7 @@ def test_bc_runs_end_to_end_for_every_scheme(data, tmp_path, goals):
     assert metrics["episodes"] == 2 and 0 <= metrics["success_ci95"][0] <= metrics["success_ci95"][1] <= 1
     log = json.loads((run / "train_log.json").read_text())
     assert log[-1]["train_nll"] < log[0]["train_nll"], "training reduces the BC loss"
+    assert "select_success" in log[-1] and "select_success" not in log[0], "rollouts judge the last epoch"
     trained_with = json.loads((run / "machine.json").read_text())
     assert trained_with == metrics["machine"] and trained_with["isa"] and trained_with["torch"]
     with h5py.File(data) as f:
@@ -47,14 +49,15 @@ def test_bc_runs_end_to_end_for_every_scheme(data, tmp_path, goals):
     if goals == "gaze":
         again = bc(*flags)  # every stage is done: nothing is retrained or re-evaluated
         assert again.returncode == 0 and "train NLL" not in again.stdout and "success" not in again.stdout
-        slack = bc(*flags, "--goal-slack", "3")  # another evaluation of the same policy
-        assert slack.returncode == 0 and "train NLL" not in slack.stdout and "success" in slack.stdout
+        learned = bc(*flags, "--goal-source", "learned")  # another evaluation of the same policy
+        assert learned.returncode == 0 and "train NLL" not in learned.stdout and "success" in learned.stdout
         assert [p.parent.parent for p in out.glob("*/eval-*/metrics.json")] == [run] * 2
 
 
-def test_bc_with_stereo_image_goals(data, tmp_path):
+def test_bc_with_stereo_image_goals(data, test_set, tmp_path):
     out = tmp_path / "runs"
     result = bc("--goals", "oracle", "--goal-source", "demo", "--goal-images", "stereo", "--dataset", str(data),
+                "--test-dataset", str(test_set),
                 "--epochs", "2", "--eval-episodes", "1", "--max-steps", "5", "--workers", "1", "--out", str(out),
                 "--videos", "1")
     assert result.returncode == 0, result.stderr[-2000:]
@@ -125,9 +128,10 @@ def test_bc_names_a_dataset_recorded_without_the_policy_observation(data, tmp_pa
     assert result.returncode == 2 and "data/demo_0 has no obs/bottle_up" in result.stderr
 
 
-def test_opencap_failures_replays_the_runs_episodes(data, tmp_path):
+def test_opencap_failures_replays_the_runs_episodes(data, test_set, tmp_path):
     out = tmp_path / "runs"
-    result = bc("--goals", "gaze", "--goal-source", "demo", "--dataset", str(data), "--epochs", "1",
+    result = bc("--goals", "gaze", "--goal-source", "demo", "--dataset", str(data), "--test-dataset", str(test_set),
+                "--epochs", "1",
                 "--eval-episodes", "2", "--max-steps", "8", "--workers", "1", "--out", str(out))
     assert result.returncode == 0, result.stderr[-2000:]
     (evaluation,) = out.glob("*/eval-demo-*")
@@ -175,14 +179,16 @@ def test_a_diverged_training_is_named_not_kept(data, tmp_path, monkeypatch):
     assert not list((tmp_path / "runs").glob("*/policy.zip"))
 
 
-def test_bc_retrains_when_the_dataset_is_segmented_again(data, tmp_path):
+def test_bc_retrains_when_the_dataset_is_segmented_again(data, test_set, tmp_path):
     from gazegoal.pipeline import segment_dataset
     from gazegoal.segment import SegmenterConfig
 
-    copy = tmp_path / "opencap.hdf5"
+    copy, test_copy = tmp_path / "opencap.hdf5", tmp_path / "opencap-test.hdf5"
     copy.write_bytes(data.read_bytes())
+    test_copy.write_bytes(test_set.read_bytes())
     out = tmp_path / "runs"
-    flags = ["--goals", "gaze", "--goal-source", "demo", "--dataset", str(copy), "--epochs", "1",
+    flags = ["--goals", "gaze", "--goal-source", "demo", "--dataset", str(copy), "--test-dataset", str(test_copy),
+             "--epochs", "1",
              "--eval-episodes", "1", "--max-steps", "3", "--workers", "1", "--out", str(out)]
     assert bc(*flags).returncode == 0
     segment_dataset(copy, SegmenterConfig(use_feat=False, window=5), write=True)
@@ -190,6 +196,9 @@ def test_bc_retrains_when_the_dataset_is_segmented_again(data, tmp_path):
     assert again.returncode == 0 and "train NLL" in again.stdout, "the new segmentation is trained on"
     windows = sorted(json.loads(m.read_text())["segmentation"]["window"] for m in out.glob("*/eval-*/metrics.json"))
     assert windows == [5, 20]
+    with h5py.File(test_copy) as f:
+        params = {json.loads(f["data"][k]["subtask_boundaries"].attrs["params"])["window"] for k in f["data"]}
+    assert params == {5}, "the test set is segmented as the training set is"
 
 
 def test_bc_training_is_reproducible_and_keyed_by_the_demos(data, tmp_path):
@@ -259,11 +268,12 @@ def test_actor_averages_the_chunks_predicted_for_each_step():
         "a reset env forgets its chunks, the other does not"
 
 
-def test_bc_trains_and_rolls_out_a_policy_of_action_chunks(data, tmp_path):
+def test_bc_trains_and_rolls_out_a_policy_of_action_chunks(data, test_set, tmp_path):
     from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 
     out = tmp_path / "runs"
-    flags = ["--goals", "fixed", "--goal-source", "demo", "--dataset", str(data), "--epochs", "2",
+    flags = ["--goals", "fixed", "--goal-source", "demo", "--dataset", str(data), "--test-dataset", str(test_set),
+             "--epochs", "2",
              "--eval-episodes", "2", "--max-steps", "12", "--workers", "1", "--out", str(out)]
     chunked = bc(*flags, "--chunk", "4", "--goal-noise", "0.5")
     assert chunked.returncode == 0, chunked.stderr[-2000:]
@@ -280,9 +290,24 @@ def test_flags_added_later_name_a_run_only_away_from_their_default():
     from gazegoal.training import TrainConfig
     from gazegoal.training.runs import ADDED, run_params
 
-    assert not set(ADDED) & set(run_params(TrainConfig())), "a run trained before the flags existed keeps its name"
-    assert (run_params(TrainConfig(chunk=10, goal_noise=0.5))
-            == run_params(TrainConfig()) | {"chunk": 10, "goal_noise": 0.5})
+    before = TrainConfig(select="nll")  # the checkpoint those runs kept
+    assert not set(ADDED) & set(run_params(before)), "a run trained before the flags existed keeps its name"
+    assert (run_params(TrainConfig(select="nll", chunk=10, goal_noise=0.5))
+            == run_params(before) | {"chunk": 10, "goal_noise": 0.5})
+
+
+def test_rollout_selection_names_the_run_by_what_its_rollouts_depend_on():
+    """Checkpoints chosen by rollouts depend on how those rollouts run (slack, step limit, gripper
+    threshold), not on the goal source the run is evaluated with (they use demo goals); the
+    selection budget names only runs that select by rollouts."""
+    from gazegoal.training import TrainConfig
+    from gazegoal.training.runs import run_params
+
+    rollouts = run_params(TrainConfig())
+    assert rollouts["select"] == "rollouts" and {"goal_slack", "select_every", "select_episodes"} <= set(rollouts)
+    assert run_params(TrainConfig(goal_source="demo")) == rollouts
+    assert run_params(TrainConfig(goal_slack=5)) != rollouts
+    assert run_params(TrainConfig(select="nll", select_every=3)) == run_params(TrainConfig(select="nll"))
 
 
 def test_control_loop_names_an_evaluation_only_away_from_lean():
@@ -308,7 +333,7 @@ def test_run_names_are_those_of_the_script_before_it_became_a_library(fields, ru
     from gazegoal.training import TrainConfig
     from gazegoal.training.runs import digest, evaluation_params, run_params
 
-    config = TrainConfig(**fields)
+    config = TrainConfig(select="nll", **fields)
     assert digest(run_params(config) | {"data": "abcdef0123"}) == run
     assert digest(evaluation_params(config)) == evaluation
 

@@ -59,7 +59,7 @@ def test_evaluation_chunks_on_ray_are_the_local_episodes(dataset, tmp_path, monk
     data = tmp_path / "opencap.hdf5"
     data.write_bytes(path.read_bytes())
     config = dict(goals="fixed", horizon=5, goal_source="demo", dataset=str(data), epochs=1, eval_episodes=5,
-                  max_steps=30, workers=2)
+                  max_steps=30, workers=2, select="nll")  # the validation demos are the evaluation's
     run(TrainConfig(**config, out=str(tmp_path / "local")))
     monkeypatch.setattr(cluster, "EPISODES_PER_TASK", 2)  # chunks of 2, 2 and 1 episodes
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)

@@ -23,19 +23,22 @@ def test_compare_refuses_a_flag_it_does_not_have():
     assert result.returncode == 2 and "unrecognized arguments: --seed 1" in result.stderr
 
 
-def test_compare_trains_each_setting_on_its_own_segmentation_and_resumes(dataset, tmp_path):
+def test_compare_trains_each_setting_on_its_own_segmentation_and_resumes(dataset, test_set, tmp_path):
     path, _ = dataset
-    data = tmp_path / "opencap.hdf5"
+    data, test = tmp_path / "opencap.hdf5", tmp_path / "opencap-test.hdf5"
     data.write_bytes(path.read_bytes())
+    test.write_bytes(test_set.read_bytes())
     out = tmp_path / "compare"
-    flags = ["--dataset", str(data), "--settings", "gaze,gaze-norefine,none", "--seeds", "1", "--epochs", "1",
-             "--eval-episodes", "1", "--max-steps", "5", "--goal-slack", "3", "--workers", "1", "--out", str(out)]
+    flags = ["--dataset", str(data), "--test-dataset", str(test), "--settings", "gaze,gaze-norefine,none", "--seeds",
+             "1", "--epochs", "1", "--eval-episodes", "1", "--max-steps", "5", "--goal-slack", "3", "--workers", "1",
+             "--out", str(out)]
     result = compare(*flags)
     assert result.returncode == 0, result.stderr[-2000:]
 
-    with h5py.File(out / "dataset-norefine.hdf5") as f:
-        params = json.loads(f["data/demo_0/subtask_boundaries"].attrs["params"])
-    assert params["refine"] is False
+    for copy in ("dataset-norefine.hdf5", "testset-norefine.hdf5"):  # its demos and its test set
+        with h5py.File(out / copy) as f:
+            params = json.loads(f["data/demo_0/subtask_boundaries"].attrs["params"])
+        assert params["refine"] is False, copy
     (unrefined,) = (out / "gaze-norefine").glob("*/eval-*/metrics.json")
     (refined,) = (out / "gaze").glob("*/eval-*/metrics.json")
     assert json.loads(unrefined.read_text())["segmentation"]["refine"] is False, "bc.py kept the copy's segmentation"
@@ -49,7 +52,7 @@ def test_compare_trains_each_setting_on_its_own_segmentation_and_resumes(dataset
     again = compare(*flags)
     assert again.returncode == 0 and "train NLL" not in again.stdout, "finished runs are not redone"
 
-    slack = compare(*flags, "--goal-slack", "4", "--runs", str(out), "--out", str(tmp_path / "slack4"))
-    assert slack.returncode == 0 and "train NLL" not in slack.stdout, "the same policies, evaluated again"
-    assert "goal slack 4" in (tmp_path / "slack4" / "results.md").read_text()
+    learned = compare(*flags, "--goal-source", "learned", "--runs", str(out), "--out", str(tmp_path / "learned"))
+    assert learned.returncode == 0 and "train NLL" not in learned.stdout, "the same policies, evaluated again"
+    assert "goal source learned" in (tmp_path / "learned" / "results.md").read_text()
     assert len(list(out.glob("*/*/eval-*/metrics.json"))) == 6

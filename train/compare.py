@@ -13,8 +13,8 @@ downstream?) and ``gaze-w5`` (a 5-step median window, which MoveFlask's short sa
 on a copy of the dataset segmented their way. Runs already finished (their evaluation's
 ``metrics.json`` exists) are not redone, so an interrupted comparison resumes. The runs and
 segmented copies live in ``--runs`` (default: ``--out``); a policy evaluated another way (goal
-source, ``--goal-slack``, episodes) is not trained again, so the same policies can be compared
-under other evaluations::
+source, episodes; with ``--select nll`` also ``--goal-slack``) is not trained again, so the same
+policies can be compared under other evaluations::
 
     python train/compare.py --goal-source learned --runs runs/compare-opencap --out runs/compare-opencap-learned
 
@@ -45,7 +45,7 @@ from gazegoal.segment import SegmenterConfig
 from gazegoal.training import TrainConfig, run
 from gazegoal.training.config import add_fields, arg, build
 from gazegoal.training.cluster import connect, run_all
-from gazegoal.training.data import ensure_dataset, ensure_images, ensure_segmentation, split
+from gazegoal.training.data import ensure_dataset, ensure_images, ensure_segmentation, ensure_test_dataset
 
 
 @dataclass
@@ -126,9 +126,12 @@ def main(argv: list[str] | None = None) -> int:
     chosen = [n for n in SETTINGS if study.settings == "all" or key(n) in study.settings.split(",")]
     data_of = {n: runs / f"dataset-{n.removeprefix('gaze-')}.hdf5" if n in SEGMENTER_VARIANTS else Path(base.dataset)
                for n in chosen}
+    test_of = {n: runs / f"testset-{n.removeprefix('gaze-')}.hdf5" if n in SEGMENTER_VARIANTS else Path(base.test_dataset)
+               for n in chosen}
     try:
         # every run's configuration is checked, and the cluster joined, before any work
-        grid = [(name, replace(base, **SETTINGS[name], seed=seed, dataset=str(data_of[name]), out=str(runs / key(name))))
+        grid = [(name, replace(base, **SETTINGS[name], seed=seed, dataset=str(data_of[name]),
+                               test_dataset=str(test_of[name]), out=str(runs / key(name))))
                 for name in chosen for seed in range(study.seeds)]
         if study.ray:
             connect(study.ray)
@@ -138,12 +141,17 @@ def main(argv: list[str] | None = None) -> int:
         runs.mkdir(parents=True, exist_ok=True)
         dataset = ensure_dataset(replace(base, seed=0))  # collected once, before any copy is made of it
         segmentation = ensure_segmentation(dataset)
+        # the test set too, when the evaluation runs on one (every setting is evaluated on its demos)
+        test = ensure_test_dataset(replace(base, seed=0), segmentation) if base.uses_test_set else None
         for name in chosen:  # each file made whole here: runs that read one at once never write into it
             if name in SEGMENTER_VARIANTS:
                 segmented_copy(dataset, data_of[name], name, segmentation)
+                if test:
+                    segmented_copy(test, test_of[name], name, segmentation)
             ensure_segmentation(data_of[name])
-            if base.goal_images != "none":
-                ensure_images(data_of[name], base.image_size)
+            for made in (data_of[name], test_of[name]) if test else (data_of[name],):
+                if base.goal_images != "none":
+                    ensure_images(made, base.image_size)
         configs = [config for _, config in grid]
         results = run_all(configs, study.ray) if study.ray else [run(config) for config in configs]
     except (DatasetError, FloatingPointError, ValueError) as exc:

@@ -68,8 +68,8 @@ def run_all(configs: list[TrainConfig], address: str) -> list[dict | None]:
     remote = ray.remote(run)
     # a worker's working directory is not the driver's: paths travel absolute; a run is one task,
     # its evaluation is not split again (nested tasks would wait for the CPUs their parents hold)
-    configs = [replace(c, dataset=str(Path(c.dataset).resolve()), out=str(Path(c.out).resolve()), ray="")
-               for c in configs]
+    configs = [replace(c, dataset=str(Path(c.dataset).resolve()), test_dataset=str(Path(c.test_dataset).resolve()),
+                       out=str(Path(c.out).resolve()), ray="") for c in configs]
     futures = [remote.options(num_cpus=config.workers).remote(config) for config in configs]
     return _gather(ray, futures, "runs", "run")
 

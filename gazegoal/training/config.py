@@ -8,7 +8,7 @@ have one home. Validation lives in ``__post_init__``: a configuration built in P
 
     >>> config = TrainConfig(goals="fixed", horizon=5, task="MoveFlask")
     >>> config.dataset
-    'data/moveflask-20.hdf5'
+    'data/moveflask-100.hdf5'
     >>> TrainConfig(chunk=0)
     Traceback (most recent call last):
     ...
@@ -32,9 +32,18 @@ from gazegoal.goals import GOAL_IMAGES, SCHEMES, check_scheme
 from gazegoal.registration import GOAL_SOURCES
 
 
+SELECTIONS = ("rollouts", "nll")  # how the kept epoch is chosen (--select)
+TEST_SEED = 1_000_000  # the first seed of a test set's collection: past any training collection's
+
+
 def default_dataset(task: str, demos: int) -> str:
     """Where a run's demos are collected when no dataset is named."""
     return f"data/{task.lower()}-{demos}.hdf5"
+
+
+def default_test_dataset(task: str, demos: int) -> str:
+    """Where a task's test demos are collected (from :data:`TEST_SEED`) when no test set is named."""
+    return f"data/{task.lower()}-test-{demos}.hdf5"
 
 
 def arg(default, help: str, const=None):
@@ -55,19 +64,28 @@ class TrainConfig:
     horizon: int = arg(10, "sub-goal horizon of the fixed scheme, in steps")
     task: str = arg("OpenCap", f"task: {' | '.join(TASKS)}")
     dataset: str = arg("", "HDF5 dataset; default data/<task>-<demos>.hdf5 (collected when missing)")
-    demos: int = arg(20, "demos to collect when the dataset does not exist")
+    demos: int = arg(100, "demos to collect when the dataset does not exist")
     action_noise: float = arg(0.1, "DART noise of that collection (the labels stay the expert's)")
     goal_source: str = arg("learned", "where sub-goals come from at test time: demo (held-out demos) | "
                                       "learned (a predictor fitted on the training demos)")
     goal_slack: int = arg(10, "steps a rollout may spend past a sub-goal's segment length before the next")
     seed: int = arg(0, "training seed (also the first episode seed of the evaluation)")
-    epochs: int = arg(200, "training epochs; the epoch with the best validation NLL is kept")
+    epochs: int = arg(100, "training epochs (--select chooses the one kept)")
+    select: str = arg("rollouts", "how the kept epoch is chosen: rollouts (most successes, then most sub-tasks done, "
+                                  "on the validation demos' initial states) | nll (lowest validation NLL, robomimic's)")
+    select_every: int = arg(20, "epochs between selection rollouts (the last epoch is always checked)")
+    select_episodes: int = arg(10, "selection rollouts per check, at most one per validation demo")
     batch_size: int = arg(256, "minibatch size")
     lr: float = arg(1e-3, "Adam learning rate")
-    chunk: int = arg(1, "actions predicted per step (ACT's action chunks); rollouts average their overlap")
-    goal_noise: float = arg(0.0, "std of Gaussian noise added to training goals, in the goals' own stds")
+    chunk: int = arg(10, "actions predicted per step (ACT's action chunks); rollouts average their overlap; "
+                               "1: a policy SB3 can fine-tune on the env as it is")
+    goal_noise: float = arg(0.5, "std of Gaussian noise added to training goals, in the goals' own stds")
     valid_fraction: float = arg(VALID_FRACTION, "fraction of the dataset's demos held out for validation and demo goals")
     eval_episodes: int = arg(50, "evaluation rollouts (0: train only)")
+    test_demos: int = arg(50, "demos of the test set that demo goals are evaluated on with --select rollouts (the "
+                              "validation demos chose the checkpoint)")
+    test_dataset: str = arg("", "that test set; default data/<task>-test-<test-demos>.hdf5, collected from seed "
+                                f"{TEST_SEED} when missing")
     max_steps: int = arg(0, "episode step limit; 0: the task's registered limit")
     control_loop: str = arg(DEFAULT_LOOP, "physics substeps: lean (robosuite's torques bit for bit) | "
                                           "fast (compiled, equal to rounding) | stock (robosuite's loop)")
@@ -86,15 +104,17 @@ class TrainConfig:
 
     def __post_init__(self):
         self.dataset = self.dataset or default_dataset(self.task, self.demos)
+        self.test_dataset = self.test_dataset or default_test_dataset(self.task, self.test_demos)
         try:
             check_scheme(self.goals, self.horizon)
         except ValueError as exc:
             raise ValueError(f"--goals/--horizon: {exc}") from None
-        choices = {"task": tuple(TASKS), "goal_source": GOAL_SOURCES, "control_loop": LOOPS, "goal_images": ("none", *GOAL_IMAGES)}
+        choices = {"task": tuple(TASKS), "goal_source": GOAL_SOURCES, "control_loop": LOOPS,
+                   "goal_images": ("none", *GOAL_IMAGES), "select": SELECTIONS}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{flag(name)}: expected one of {', '.join(allowed)}, got {getattr(self, name)!r}")
-        for name in ("epochs", "batch_size", "workers", "chunk", "demos"):
+        for name in ("epochs", "batch_size", "workers", "chunk", "demos", "select_every", "select_episodes", "test_demos"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{flag(name)}: expected an integer >= 1, got {getattr(self, name)}")
         for name in ("eval_episodes", "goal_slack", "max_steps", "videos", "seed"):
@@ -103,6 +123,9 @@ class TrainConfig:
         for name in ("goal_noise", "action_noise"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{flag(name)}: expected a finite number >= 0, got {getattr(self, name)}")
+        if Path(self.test_dataset).resolve() == Path(self.dataset).resolve():
+            raise ValueError(f"--test-dataset: expected demos apart from the training set, got --dataset's own "
+                             f"{self.dataset!r}")
         if not (math.isfinite(self.lr) and self.lr > 0):
             raise ValueError(f"--lr: expected a finite number > 0, got {self.lr}")
         if not 0 < self.valid_fraction < 1:
@@ -125,6 +148,12 @@ class TrainConfig:
                     importlib.import_module(package)
                 except ImportError:
                     raise ValueError(f"{flag(name)}: needs the {package} package: pip install -e '.[{extra}]'") from None
+
+    @property
+    def uses_test_set(self) -> bool:
+        """Whether the evaluation runs on the test set: demo goals (or none, from demo placements)
+        after selection by rollouts, which has seen the validation demos."""
+        return self.select == "rollouts" and self.goal_source == "demo"
 
 
 def parser_for(cls, description: str = "", exclude: tuple[str, ...] = (), **defaults) -> argparse.ArgumentParser:

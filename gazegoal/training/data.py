@@ -1,5 +1,5 @@
 """The data of a training run: the dataset stages, each skipped when its output exists (collect,
-segment, render, split), and the demos as tensors (every step relabelled with its goal)."""
+segment, the test set, render, split), and the demos as tensors (every step relabelled with its goal)."""
 
 from __future__ import annotations
 
@@ -19,31 +19,40 @@ from gazegoal.operators import preset_mismatch
 from gazegoal.pipeline import segment_dataset
 from gazegoal.segment import SegmenterConfig
 
-from .config import TrainConfig, default_dataset
+from .config import TEST_SEED, TrainConfig, default_dataset, default_test_dataset
 
 log = logging.getLogger(__name__)
 
 
-def ensure_dataset(config: TrainConfig) -> Path:
-    """The run's dataset, collected (seed ``config.seed``) when it does not exist."""
+def _check_recorded(path: Path, task: str, flag: str) -> None:
+    """A found dataset holds ``task`` demos; a warning when another operator recorded them."""
+    with open_dataset(path) as f:
+        found = str(f["data"].attrs.get("task", ""))
+        if found != task:
+            raise DatasetError(f"{flag} {path} holds {found or 'unknown'} demos, not --task {task}")
+        mismatch = preset_mismatch(f, path)
+    if mismatch:
+        log.warning(mismatch)
+
+
+def _collect(config: TrainConfig, path: Path, demos: int, seed: int) -> None:
     from gazegoal.envs.recorder import collect
 
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # the file depends on the seeds alone, never on the workers: as many as there are cores
+    collect(config.task, demos=demos, seed=seed, out=path, workers=min(config.workers, os.cpu_count() or 1),
+            action_noise=config.action_noise)
+
+
+def ensure_dataset(config: TrainConfig) -> Path:
+    """The run's dataset, collected (seed ``config.seed``) when it does not exist."""
     path = Path(config.dataset)
     if path.exists():
-        with open_dataset(path) as f:
-            task = str(f["data"].attrs.get("task", ""))
-            if task != config.task:
-                raise DatasetError(f"{path} holds {task or 'unknown'} demos, not --task {config.task}")
-            mismatch = preset_mismatch(f, path)
-        if mismatch:
-            log.warning(mismatch)
+        _check_recorded(path, config.task, "--dataset")
         return path
     if not path.parent.is_dir() and path != Path(default_dataset(config.task, config.demos)):
         raise DatasetError(f"--dataset {path}: no such dataset, and no folder {path.parent} to collect one into")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # the file depends on the seeds alone, never on the workers: as many as there are cores
-    collect(config.task, demos=config.demos, seed=config.seed, out=path,
-            workers=min(config.workers, os.cpu_count() or 1), action_noise=config.action_noise)
+    _collect(config, path, config.demos, config.seed)
     return path
 
 
@@ -61,6 +70,41 @@ def ensure_segmentation(path: Path) -> dict:
     config = SegmenterConfig(use_feat=False)
     print(segment_dataset(path, config, write=True).summary())
     return config.to_dict()
+
+
+def demo_names(path: Path) -> list[str]:
+    with open_dataset(path) as f:
+        return demo_keys(f)
+
+
+def demo_seeds(path: Path) -> set[int]:
+    """The collection seeds of a dataset's demos: one seed, one placement."""
+    with open_dataset(path) as f:
+        return {int(f["data"][k].attrs["seed"]) for k in demo_keys(f)}
+
+
+def ensure_test_dataset(config: TrainConfig, segmentation: dict) -> Path:
+    """The test set demo goals are evaluated on after selection by rollouts: ``--test-demos`` demos
+    collected from seed :data:`~.config.TEST_SEED` when missing, never sharing a seed (a placement)
+    with the training set, and segmented with the training set's segmenter parameters."""
+    path = Path(config.test_dataset)
+    if path.exists():
+        _check_recorded(path, config.task, "--test-dataset")
+    elif not path.parent.is_dir() and path != Path(default_test_dataset(config.task, config.test_demos)):
+        raise DatasetError(f"--test-dataset {path}: no such dataset, and no folder {path.parent} to collect one into")
+    else:
+        _collect(config, path, config.test_demos, TEST_SEED)
+    shared = demo_seeds(path) & demo_seeds(Path(config.dataset))
+    if shared:
+        raise DatasetError(f"--test-dataset {path} shares demo seeds with --dataset {config.dataset} (seed "
+                           f"{min(shared)}, {len(shared)} in all): a test set must start from placements training never saw")
+    with open_dataset(path) as f:
+        groups = [f["data"][k] for k in demo_keys(f)]
+        stored = [json.loads(g["subtask_boundaries"].attrs["params"]) if "subtask_boundaries" in g else None
+                  for g in groups]
+    if any(params != segmentation for params in stored):
+        print(segment_dataset(path, SegmenterConfig.from_dict(segmentation), write=True).summary())
+    return path
 
 
 def ensure_images(path: Path, size: str) -> None:

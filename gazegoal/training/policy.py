@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import math
 import sys
+from typing import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -78,15 +79,19 @@ def nll(policy, obs: dict, actions: torch.Tensor) -> torch.Tensor:
 
 
 def fit(policy, train: tuple[dict, torch.Tensor], valid: tuple[dict, torch.Tensor], *, epochs: int,
-        batch_size: int, lr: float, goal_noise: float, seed: int, writer=None) -> tuple[list[dict], int]:
-    """Adam on the NLL of the training demos' actions; the policy ends with the weights of the epoch
-    with the lowest validation NLL (the latest on ties), as robomimic keeps its best-validation
-    checkpoint. Returns the per-epoch log and the epoch kept."""
+        batch_size: int, lr: float, goal_noise: float, seed: int, writer=None,
+        select: Callable[[MultiInputActorCriticPolicy], dict] | None = None,
+        select_every: int = 1) -> tuple[list[dict], int]:
+    """Adam on the NLL of the training demos' actions. The policy ends with the weights of the epoch
+    kept: without ``select``, the lowest validation NLL (robomimic's best-validation checkpoint);
+    with it, ``select(policy)`` is called every ``select_every`` epochs and at the last, and the
+    epoch whose rollouts succeed most (then complete most sub-tasks) is kept. Ties go to the later
+    epoch. Returns the per-epoch log and the epoch kept."""
     (x_train, y_train), (x_valid, y_valid) = train, valid
     optimizer = torch.optim.Adam(policy.parameters(), lr=lr)
     goal_std = policy.features_extractor.std_desired_goal  # the std the policy standardises goals by
     generator = torch.Generator().manual_seed(seed)
-    log, best, best_nll, best_epoch = [], None, math.inf, -1
+    log, best, best_score, best_epoch = [], None, None, -1
     for epoch in tqdm(range(epochs), desc="train", unit="epoch"):
         policy.train()
         order = torch.randperm(len(y_train), generator=generator)
@@ -110,10 +115,20 @@ def fit(policy, train: tuple[dict, torch.Tensor], valid: tuple[dict, torch.Tenso
             raise FloatingPointError(f"training diverged at epoch {epoch} (the policy's outputs are not finite); "
                                      f"try a smaller --lr than {lr}") from exc
         log.append({"epoch": epoch, "train_nll": float(np.mean(losses)), "valid_nll": valid_nll})
-        if valid_nll <= best_nll:  # NaN never is: a diverged epoch is never kept
-            best, best_nll, best_epoch = copy.deepcopy(policy.state_dict()), valid_nll, epoch
+        score = None
+        if not math.isfinite(valid_nll):
+            pass  # a diverged epoch is never kept
+        elif select is None:
+            score = (-valid_nll,)
+        elif (epoch + 1) % select_every == 0 or epoch == epochs - 1:
+            log[-1].update(select(policy))
+            score = (log[-1]["select_success"], log[-1]["select_progress"])
+        if score is not None and (best_score is None or score >= best_score):
+            best, best_score, best_epoch = copy.deepcopy(policy.state_dict()), score, epoch
         if writer:
             writer.add_scalars("nll", {k: log[-1][k] for k in ("train_nll", "valid_nll")}, epoch)
+            if "select_success" in log[-1]:
+                writer.add_scalars("select", {k: log[-1][k] for k in ("select_success", "select_progress")}, epoch)
     if best is None:
         raise FloatingPointError(f"the validation NLL is not finite at any of the {epochs} epochs (last: "
                                  f"{log[-1]['valid_nll']}): training diverged; try a smaller --lr")

@@ -19,18 +19,38 @@ def episode_seed(seed: int, episode: int) -> int:
     return 10_000 + seed * 1000 + episode
 
 
-def eval_env_kwargs(config: TrainConfig, train: list[str], valid: list[str]) -> dict:
-    """``gym.make`` keywords of the evaluation env: goals of held-out demos, or a predictor fitted
-    on the training demos. A sub-goal not reached within its demo segment's length plus
-    ``goal_slack`` steps is passed over (the fixed scheme moves on every H steps)."""
-    kwargs = dict(goals=config.goals, goal_source=config.goal_source, dataset=config.dataset, horizon=config.horizon,
-                  demos=valid if config.goal_source == "demo" else train, slack=config.goal_slack,
-                  control_loop=config.control_loop)
+def rollout_kwargs(config: TrainConfig, **where) -> dict:
+    """``gym.make`` keywords of a run's rollouts: its scheme, goal source, slack, physics loop, step
+    limit and image goals, and ``where`` they take their demos from (dataset, demos; or another goal source)."""
+    kwargs = dict(goals=config.goals, goal_source=config.goal_source, horizon=config.horizon, slack=config.goal_slack,
+                  control_loop=config.control_loop) | where
     if config.max_steps:
         kwargs["max_episode_steps"] = config.max_steps
     if config.goal_images != "none":
         kwargs.update(goal_images=config.goal_images, clip_pretrained=config.clip_pretrained)
     return kwargs
+
+
+def eval_env_kwargs(config: TrainConfig, train: list[str], valid: list[str]) -> dict:
+    """``gym.make`` keywords of the evaluation env: goals of held-out demos (the test set's when the
+    validation demos chose the checkpoint, :attr:`TrainConfig.uses_test_set`), or a predictor
+    fitted on the training demos. A sub-goal not reached within its demo segment's length plus
+    ``goal_slack`` steps is passed over (the fixed scheme moves on every H steps)."""
+    if config.uses_test_set:
+        return rollout_kwargs(config, dataset=config.test_dataset, demos=None)
+    return rollout_kwargs(config, dataset=config.dataset, demos=valid if config.goal_source == "demo" else train)
+
+
+def vector_env(task: str, env_kwargs: dict, n_envs: int) -> gym.vector.VectorEnv:
+    """``n_envs`` copies of ``gym.make("GazeGoal-<task>", **env_kwargs)``, one process each when
+    more than one, without autoreset: each episode is reset with its own seed, so episode i always
+    starts from the same initial state (held-out demo i % n for demo goals) whatever the number of
+    workers."""
+    make = lambda: gym.make(f"gazegoal:GazeGoal-{task}", **env_kwargs)  # noqa: E731
+    manual = gym.vector.AutoresetMode.DISABLED
+    if n_envs > 1:
+        return gym.vector.AsyncVectorEnv([make] * n_envs, context="forkserver", autoreset_mode=manual)
+    return gym.vector.SyncVectorEnv([make], autoreset_mode=manual)
 
 
 def evaluate(task: str, env_kwargs: dict, act: Actor, episodes: int, workers: int, seed: int = 0, start: int = 0,
@@ -43,19 +63,23 @@ def evaluate(task: str, env_kwargs: dict, act: Actor, episodes: int, workers: in
     of a batched forward pass), not on which episodes share the batch: a range evaluated alone with
     the same ``n_envs`` gives the same episodes as the whole (how evaluation chunks on Ray match
     a local evaluation)."""
-    n_envs = n_envs or min(workers, episodes)
+    vec = vector_env(task, env_kwargs, n_envs or min(workers, episodes))
+    try:
+        return roll_out(vec, act, episodes, seed, start)
+    finally:
+        vec.close()
+
+
+def roll_out(vec: gym.vector.VectorEnv, act: Actor, episodes: int, seed: int = 0, start: int = 0,
+             desc: str = "evaluate") -> list[dict]:
+    """:func:`evaluate` on an open vector env (which stays open for the next call)."""
+    n_envs = vec.num_envs
     end = start + episodes
-    make = lambda: gym.make(f"gazegoal:GazeGoal-{task}", **env_kwargs)  # noqa: E731
-    # no autoreset: each episode is reset with its own seed, so episode i always starts from the
-    # same initial state (held-out demo i % n for demo goals) whatever the number of workers
-    manual = gym.vector.AutoresetMode.DISABLED
-    vec = (gym.vector.AsyncVectorEnv([make] * n_envs, context="forkserver", autoreset_mode=manual) if n_envs > 1
-           else gym.vector.SyncVectorEnv([make], autoreset_mode=manual))
     episode_of = list(range(start, start + n_envs))
     obs, _ = vec.reset(seed=[episode_seed(seed, i) for i in episode_of])
     act.reset()
     results, lengths = {}, np.zeros(n_envs, dtype=int)
-    bar = tqdm(total=episodes, desc="evaluate", unit="episode")
+    bar = tqdm(total=episodes, desc=desc, unit="episode", leave=desc == "evaluate")
     while len(results) < episodes:
         action = act(obs)
         obs, _, terminated, truncated, info = vec.step(action)
@@ -75,7 +99,6 @@ def evaluate(task: str, env_kwargs: dict, act: Actor, episodes: int, workers: in
             obs, _ = vec.reset(seed=[episode_seed(seed, i) for i in episode_of], options={"reset_mask": mask})
             act.reset(mask)
     bar.close()
-    vec.close()
     return [results[i] for i in range(start, end)]
 
 

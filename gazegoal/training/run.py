@@ -3,16 +3,19 @@
 1. collect the task's demos (states only) and segment them from gaze (position only);
 2. split demos into train/valid (robomimic's ``mask/train`` and ``mask/valid``) and relabel every
    step with its goal under the configuration's scheme;
-3. train the policy (:mod:`.policy`), keeping the epoch with the best validation NLL;
+3. train the policy (:mod:`.policy`), keeping the epoch whose rollouts from the validation demos'
+   placements succeed most (:mod:`.selection`) or the one with the best validation NLL;
 4. evaluate it by rollouts on unseen initial states (:mod:`.rollouts`, or in chunks on Ray:
-   :mod:`.cluster`) into its evaluation folder: ``metrics.json`` and one row per episode in
-   ``episodes.csv``.
+   :mod:`.cluster`): fresh placements for learned goals, for demo goals the test set's demos
+   (collected apart) when rollouts chose the checkpoint; into its evaluation folder: ``metrics.json``
+   and one row per episode in ``episodes.csv``.
 """
 
 from __future__ import annotations
 
 import json
 import time
+from contextlib import nullcontext
 from dataclasses import asdict
 
 import gymnasium as gym
@@ -23,10 +26,11 @@ from gazegoal.metrics import wilson
 
 from .actor import Actor
 from .config import TrainConfig
-from .data import ensure_dataset, ensure_images, ensure_segmentation, split, relabel
+from .data import demo_names, ensure_dataset, ensure_images, ensure_segmentation, ensure_test_dataset, relabel, split
 from .policy import fit, load_policy, make_policy
 from .rollouts import eval_env_kwargs, evaluate, save_videos
 from .runs import data_digest, evaluation_folder, machine, run_folder, write_atomic, write_episodes, write_json
+from .selection import RolloutSelection, selection_env_kwargs
 
 
 def run(config: TrainConfig) -> dict | None:
@@ -49,17 +53,24 @@ def run(config: TrainConfig) -> dict | None:
     segmentation = ensure_segmentation(path)
     if config.goal_images != "none":
         ensure_images(path, config.image_size)
+    test = None
+    if config.uses_test_set and config.eval_episodes:
+        test_path = ensure_test_dataset(config, segmentation)
+        if config.goal_images != "none":
+            ensure_images(test_path, config.image_size)
+        test = data_digest(test_path, demo_names(test_path), [])
     train, valid = split(path, config.valid_fraction)
     data = data_digest(path, train, valid)
     run_dir = run_folder(config, data, segmentation)
-    evaluation = evaluation_folder(config, run_dir)
+    evaluation = evaluation_folder(config, run_dir, test)
     evaluation.mkdir(parents=True, exist_ok=True)
     metrics_file = evaluation / "metrics.json"
     if metrics_file.exists() and not (config.videos and not list(evaluation.glob("rollout_*.gif"))):
         return json.loads(metrics_file.read_text())  # evaluated: neither env nor policy is needed
 
     env_kwargs = eval_env_kwargs(config, train, valid)
-    probe = gym.make(f"gazegoal:GazeGoal-{config.task}", **env_kwargs)
+    # the spaces, from the training set's demos (a test set is collected only for an evaluation)
+    probe = gym.make(f"gazegoal:GazeGoal-{config.task}", **selection_env_kwargs(config, valid))
     gripper_dims = list(probe.unwrapped.gripper_dims)
     action_dim = probe.action_space.shape[0]
     policy_file = run_dir / "policy.zip"
@@ -77,16 +88,20 @@ def run(config: TrainConfig) -> dict | None:
             from torch.utils.tensorboard import SummaryWriter
 
             writer = SummaryWriter(run_dir / "tb")
-        log, kept = fit(policy, (x_train, y_train), (x_valid, y_valid), epochs=config.epochs,
-                        batch_size=config.batch_size, lr=config.lr, goal_noise=config.goal_noise, seed=config.seed,
-                        writer=writer)
+        rollouts = config.select == "rollouts"
+        with RolloutSelection(config, valid, action_dim, gripper_dims) if rollouts else nullcontext() as select:
+            log, kept = fit(policy, (x_train, y_train), (x_valid, y_valid), epochs=config.epochs,
+                            batch_size=config.batch_size, lr=config.lr, goal_noise=config.goal_noise, seed=config.seed,
+                            writer=writer, select=select, select_every=config.select_every)
         if writer:
             writer.close()
         write_json(run_dir / "train_log.json", log)
         write_json(run_dir / "machine.json", machine())
         write_atomic(policy_file, policy.save)  # last: a run with a policy.zip is a finished one
+        chosen = (f"selection success {log[kept]['select_success']:.0%}, sub-tasks {log[kept]['select_progress']:.2f}, "
+                  if rollouts else "")
         print(f"train NLL {log[0]['train_nll']:.3f} -> {log[-1]['train_nll']:.3f}, valid NLL {log[-1]['valid_nll']:.3f}; "
-              f"kept epoch {kept} (valid NLL {log[kept]['valid_nll']:.3f})")
+              f"kept epoch {kept} ({chosen}valid NLL {log[kept]['valid_nll']:.3f})")
     probe.close()
 
     act = Actor(policy, action_dim, gripper_dims, config.binary_gripper)
@@ -110,6 +125,7 @@ def run(config: TrainConfig) -> dict | None:
         "args": asdict(config),
         "segmentation": segmentation,
         "data": data,
+        "test": test,  # the test set's fingerprint, when the evaluation ran on it
         "machine": machine(),
         "episodes": len(results),
         "success_rate": successes / len(results),

@@ -27,23 +27,36 @@ from .config import TrainConfig
 
 # fields that change the rollouts but not the policy: an evaluation of its own in the run's folder
 EVALUATION = ("goal_source", "goal_slack", "eval_episodes", "max_steps", "binary_gripper", "control_loop")
+# ... of which these shape the policy too when rollouts choose its checkpoint (--select rollouts)
+SELECTION = ("goal_slack", "max_steps", "binary_gripper", "control_loop")
+# fields of checkpoint selection by rollouts, unused by --select nll
+SELECTION_BUDGET = ("select_every", "select_episodes")
 # fields that change neither the policy nor its rollouts
 IRRELEVANT = ("workers", "videos", "tensorboard", "out", "ray", "verbose", "debug")
-# those, and fields that change the policy only through the demos (which the data fingerprint covers)
-UNUSED = IRRELEVANT + ("dataset", "demos", "action_noise")
+# those, and fields that change the policy only through the demos (which the data fingerprint covers),
+# and the test set (whose fingerprint names the evaluations on it)
+UNUSED = IRRELEVANT + ("dataset", "demos", "action_noise", "test_demos", "test_dataset")
 # fields added after runs were first named enter a name only away from these values, so a run made
 # before the field existed keeps its name. Each is the value those runs had: "lean" is bit for bit
 # the stock loop they ran with, whatever the default loop becomes.
-ADDED = {"chunk": 1, "goal_noise": 0.0, "control_loop": "lean"}
+ADDED = {"chunk": 1, "goal_noise": 0.0, "control_loop": "lean", "select": "nll"}
+
+
+def _named(config: TrainConfig, names) -> dict:
+    return {k: getattr(config, k) for k in names if not (k in ADDED and getattr(config, k) == ADDED[k])}
 
 
 def run_params(config: TrainConfig) -> dict:
-    return {k: v for k, v in asdict(config).items()
-            if k not in EVALUATION + UNUSED and not (k in ADDED and v == ADDED[k])}
+    shaping = [k for k in asdict(config) if k not in EVALUATION + UNUSED]
+    if config.select == "rollouts":
+        shaping += SELECTION
+    else:
+        shaping = [k for k in shaping if k not in SELECTION_BUDGET]
+    return _named(config, shaping)
 
 
 def evaluation_params(config: TrainConfig) -> dict:
-    return {k: getattr(config, k) for k in EVALUATION if not (k in ADDED and getattr(config, k) == ADDED[k])}
+    return _named(config, EVALUATION)
 
 
 def digest(params: dict) -> str:
@@ -74,8 +87,10 @@ def run_folder(config: TrainConfig, data: str, segmentation: dict) -> Path:
     return Path(config.out) / f"{config.task}-{config.goals}-s{config.seed}-{digest(params)}"
 
 
-def evaluation_folder(config: TrainConfig, run: Path) -> Path:
-    return run / f"eval-{config.goal_source}-{digest(evaluation_params(config))}"
+def evaluation_folder(config: TrainConfig, run: Path, test: str | None = None) -> Path:
+    """``test``: the fingerprint of the test set the evaluation runs on, if it runs on one."""
+    params = evaluation_params(config) | ({"test": test} if test else {})
+    return run / f"eval-{config.goal_source}-{digest(params)}"
 
 
 def write_atomic(path: Path, write) -> None:
