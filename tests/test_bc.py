@@ -207,7 +207,7 @@ def test_bc_training_is_reproducible_and_keyed_by_the_demos(data, tmp_path):
 
     def train(dataset, out):
         result = bc("--goals", "fixed", "--dataset", str(dataset), "--epochs", "2", "--eval-episodes", "0",
-                    "--out", str(tmp_path / out))
+                    "--max-steps", "20", "--out", str(tmp_path / out))
         assert result.returncode == 0, result.stderr[-2000:]
         (policy,) = (tmp_path / out).glob("*/policy.zip")
         return policy.parent.name, MultiInputActorCriticPolicy.load(policy).state_dict()
@@ -220,6 +220,46 @@ def test_bc_training_is_reproducible_and_keyed_by_the_demos(data, tmp_path):
     with h5py.File(same, "a") as f:
         f["data/demo_0/expert_actions"][0, 0] += 0.5
     assert train(same, "c")[0] != name_a, "other demos train another policy"
+
+
+def test_rollout_selection_keeps_the_epoch_whose_rollouts_did_best():
+    """fit() asks select(policy) every select_every epochs and at the last, and ends with the weights
+    of the best check (successes first, then sub-tasks done; the later on ties), not the best NLL."""
+    import gymnasium as gym
+    import numpy as np
+    import torch
+
+    from gazegoal.training.policy import fit, make_policy
+
+    space = gym.spaces.Dict({k: gym.spaces.Box(-10, 10, (3,), np.float32)
+                             for k in ("observation", "achieved_goal", "desired_goal")})
+    generator = torch.Generator().manual_seed(0)
+    x = {k: torch.randn(64, 3, generator=generator) for k in space.spaces}
+    y = torch.tanh(x["observation"][:, :2])
+    policy = make_policy(space, gym.spaces.Box(-1, 1, (2,), np.float32), 1, 1e-2, x)
+    scores = iter([(0.2, 1.0), (0.8, 1.5), (0.8, 1.5), (0.8, 1.2), (0.1, 2.0)])
+    seen = []
+
+    def select(p):
+        seen.append({k: v.clone() for k, v in p.state_dict().items()})
+        success, progress = next(scores)
+        return {"select_success": success, "select_progress": progress}
+
+    log, kept = fit(policy, (x, y), (x, y), epochs=9, batch_size=16, lr=1e-2, goal_noise=0.0, seed=0,
+                    select=select, select_every=2)
+    assert [e["epoch"] for e in log if "select_success" in e] == [1, 3, 5, 7, 8], "every 2 epochs and the last"
+    assert kept == 5, "the best successes, then sub-tasks done, the later of a tie"
+    assert all(torch.equal(policy.state_dict()[k], seen[2][k]) for k in seen[2])
+    assert min(range(9), key=lambda e: log[e]["valid_nll"]) != kept, "not the NLL's choice"
+
+
+def test_a_test_set_sharing_a_placement_with_the_training_set_is_refused(data, tmp_path):
+    overlapping = tmp_path / "test.hdf5"
+    overlapping.write_bytes(data.read_bytes())
+    result = bc("--goals", "none", "--goal-source", "demo", "--dataset", str(data), "--test-dataset", str(overlapping),
+                "--epochs", "1", "--out", str(tmp_path / "runs"))
+    assert result.returncode == 2 and "shares demo seeds with --dataset" in result.stderr, result.stderr[-2000:]
+    assert not list((tmp_path / "runs").glob("*/policy.zip")), "refused before training"
 
 
 def test_action_chunk_labels_are_the_next_actions(data):
@@ -277,7 +317,7 @@ def test_bc_trains_and_rolls_out_a_policy_of_action_chunks(data, test_set, tmp_p
              "--eval-episodes", "2", "--max-steps", "12", "--workers", "1", "--out", str(out)]
     chunked = bc(*flags, "--chunk", "4", "--goal-noise", "0.5")
     assert chunked.returncode == 0, chunked.stderr[-2000:]
-    assert bc(*flags).returncode == 0
+    assert bc(*flags, "--chunk", "1", "--goal-noise", "0").returncode == 0
     runs = {json.loads(m.read_text())["args"]["chunk"]: m.parent.parent for m in out.glob("*/eval-*/metrics.json")}
     assert set(runs) == {1, 4}, "the chunk size names the run"
     sizes = {k: MultiInputActorCriticPolicy.load(run / "policy.zip").action_space.shape[0] for k, run in runs.items()}
@@ -286,13 +326,17 @@ def test_bc_trains_and_rolls_out_a_policy_of_action_chunks(data, test_set, tmp_p
     assert metrics["episodes"] == 2 and metrics["mean_length"] == 12 and metrics["args"]["goal_noise"] == 0.5
 
 
+# bc.py's defaults before 2026-12-16 (the runs of docs/study.md): NLL selection, 200 epochs, single steps
+BEFORE = {"select": "nll", "epochs": 200, "chunk": 1, "goal_noise": 0.0}
+
+
 def test_flags_added_later_name_a_run_only_away_from_their_default():
     from gazegoal.training import TrainConfig
     from gazegoal.training.runs import ADDED, run_params
 
-    before = TrainConfig(select="nll")  # the checkpoint those runs kept
+    before = TrainConfig(**BEFORE)
     assert not set(ADDED) & set(run_params(before)), "a run trained before the flags existed keeps its name"
-    assert (run_params(TrainConfig(select="nll", chunk=10, goal_noise=0.5))
+    assert (run_params(TrainConfig(**{**BEFORE, "chunk": 10, "goal_noise": 0.5}))
             == run_params(before) | {"chunk": 10, "goal_noise": 0.5})
 
 
@@ -333,7 +377,7 @@ def test_run_names_are_those_of_the_script_before_it_became_a_library(fields, ru
     from gazegoal.training import TrainConfig
     from gazegoal.training.runs import digest, evaluation_params, run_params
 
-    config = TrainConfig(select="nll", **fields)
+    config = TrainConfig(**{**BEFORE, **fields})
     assert digest(run_params(config) | {"data": "abcdef0123"}) == run
     assert digest(evaluation_params(config)) == evaluation
 
@@ -366,9 +410,11 @@ def test_the_library_trains_the_scripts_policy(data, tmp_path):
     from gazegoal.training import TrainConfig, run
     from gazegoal.training.policy import load_policy
 
-    flags = ["--goals", "fixed", "--chunk", "2", "--dataset", str(data), "--epochs", "2", "--eval-episodes", "0"]
+    flags = ["--goals", "fixed", "--chunk", "2", "--dataset", str(data), "--epochs", "2", "--eval-episodes", "0",
+             "--max-steps", "20"]
     assert bc(*flags, "--out", str(tmp_path / "script")).returncode == 0
-    run(TrainConfig(goals="fixed", chunk=2, dataset=str(data), epochs=2, eval_episodes=0, out=str(tmp_path / "library")))
+    run(TrainConfig(goals="fixed", chunk=2, dataset=str(data), epochs=2, eval_episodes=0, max_steps=20,
+                    out=str(tmp_path / "library")))
     (script,), (library,) = (tmp_path / "script").glob("*/policy.zip"), (tmp_path / "library").glob("*/policy.zip")
     assert script.parent.name == library.parent.name
     a, b = load_policy(script).state_dict(), load_policy(library).state_dict()

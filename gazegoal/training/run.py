@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import importlib
 import json
 import time
 from contextlib import nullcontext
@@ -45,8 +46,12 @@ def run(config: TrainConfig) -> dict | None:
     # when the evaluation workers or another job hold the cores
     torch.set_num_threads(1)
     np.random.seed(config.seed)
+    if config.goal_images != "none":
+        # before any EGL context (rendering a dataset opens one): importing torch._dynamo, as Adam
+        # does, or open_clip segfaults after (tests/conftest.py)
+        importlib.import_module("torch._dynamo")
     if config.goal_images == "clip":
-        import open_clip  # noqa: F401  (before any EGL context: see tests/conftest.py)
+        import open_clip  # noqa: F401
 
         from gazegoal.features import ClipFeatures
     path = ensure_dataset(config)
