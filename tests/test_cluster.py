@@ -31,12 +31,13 @@ def evaluations(out: Path) -> dict:
     return found
 
 
-def test_a_comparison_on_ray_gives_the_local_results(dataset, tmp_path):
+def test_a_comparison_on_ray_gives_the_local_results(dataset, test_set, tmp_path):
     path, _ = dataset
-    data = tmp_path / "opencap.hdf5"
+    data, test = tmp_path / "opencap.hdf5", tmp_path / "opencap-test.hdf5"
     data.write_bytes(path.read_bytes())
-    flags = ["--dataset", str(data), "--settings", "fixedH5,none", "--seeds", "1", "--epochs", "1",
-             "--eval-episodes", "3", "--max-steps", "30", "--workers", "1"]
+    test.write_bytes(test_set.read_bytes())
+    flags = ["--dataset", str(data), "--test-dataset", str(test), "--settings", "fixedH5,none", "--seeds", "1",
+             "--epochs", "1", "--eval-episodes", "3", "--max-steps", "30", "--workers", "1"]
     local = compare(*flags, "--out", str(tmp_path / "local"))
     assert local.returncode == 0, local.stderr[-2000:]
     on_ray = compare(*flags, "--ray", "--out", str(tmp_path / "ray"))
