@@ -93,9 +93,21 @@ def test_bc_with_stereo_image_goals(data, test_set, tmp_path):
          "--clip-pretrained: expected an open_clip tag or a checkpoint file, got 'missing.pt', which does not exist"),
     ],
 )
-def test_bc_bad_flags(flags, message):
-    result = bc(*flags)
-    assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr
+def test_bc_bad_flags(flags, message, capsys):
+    """Checked in this process (bc.py's own main, no interpreter start-up per case); the first case
+    also through the script, as a user runs it."""
+    sys.path.insert(0, str(ROOT / "train"))
+    from bc import main
+
+    try:
+        code = main(flags)
+    except SystemExit as exc:  # argparse's error: the flag's one line, exit code 2
+        code = exc.code
+    stderr = capsys.readouterr().err
+    assert code == 2 and message in stderr and "Traceback" not in stderr
+    if flags == ["--goals", "subgoal"]:
+        result = bc(*flags)
+        assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr
 
 
 def test_every_flag_has_help():
@@ -168,14 +180,14 @@ def test_a_diverged_training_is_named_not_kept(data, tmp_path, monkeypatch):
     from gazegoal.training import TrainConfig, policy, run
 
     result = bc("--goals", "none", "--dataset", str(data), "--epochs", "2", "--eval-episodes", "0", "--lr", "1e30",
-                "--out", str(tmp_path / "runs"))
+                "--select", "nll", "--out", str(tmp_path / "runs"))
     assert result.returncode == 2 and "bc.py: error: training diverged at epoch" in result.stderr
     assert "Traceback" not in result.stderr
 
     train_nll = policy.nll
     monkeypatch.setattr(policy, "nll", lambda *a: train_nll(*a) if torch.is_grad_enabled() else torch.tensor(float("nan")))
     with pytest.raises(FloatingPointError, match="validation NLL is not finite at any of the 2 epochs"):
-        run(TrainConfig(goals="none", dataset=str(data), epochs=2, eval_episodes=0, out=str(tmp_path / "runs")))
+        run(TrainConfig(goals="none", dataset=str(data), epochs=2, eval_episodes=0, select="nll", out=str(tmp_path / "runs")))
     assert not list((tmp_path / "runs").glob("*/policy.zip"))
 
 
@@ -308,12 +320,11 @@ def test_actor_averages_the_chunks_predicted_for_each_step():
         "a reset env forgets its chunks, the other does not"
 
 
-def test_bc_trains_and_rolls_out_a_policy_of_action_chunks(data, test_set, tmp_path):
+def test_bc_trains_and_rolls_out_a_policy_of_action_chunks(data, tmp_path):
     from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 
     out = tmp_path / "runs"
-    flags = ["--goals", "fixed", "--goal-source", "demo", "--dataset", str(data), "--test-dataset", str(test_set),
-             "--epochs", "2",
+    flags = ["--goals", "fixed", "--goal-source", "demo", "--dataset", str(data), "--select", "nll", "--epochs", "2",
              "--eval-episodes", "2", "--max-steps", "12", "--workers", "1", "--out", str(out)]
     chunked = bc(*flags, "--chunk", "4", "--goal-noise", "0.5")
     assert chunked.returncode == 0, chunked.stderr[-2000:]
@@ -411,9 +422,9 @@ def test_the_library_trains_the_scripts_policy(data, tmp_path):
     from gazegoal.training.policy import load_policy
 
     flags = ["--goals", "fixed", "--chunk", "2", "--dataset", str(data), "--epochs", "2", "--eval-episodes", "0",
-             "--max-steps", "20"]
+             "--select", "nll"]
     assert bc(*flags, "--out", str(tmp_path / "script")).returncode == 0
-    run(TrainConfig(goals="fixed", chunk=2, dataset=str(data), epochs=2, eval_episodes=0, max_steps=20,
+    run(TrainConfig(goals="fixed", chunk=2, dataset=str(data), epochs=2, eval_episodes=0, select="nll",
                     out=str(tmp_path / "library")))
     (script,), (library,) = (tmp_path / "script").glob("*/policy.zip"), (tmp_path / "library").glob("*/policy.zip")
     assert script.parent.name == library.parent.name
