@@ -56,17 +56,22 @@ def ensure_dataset(config: TrainConfig) -> Path:
     return path
 
 
+def segmentation_params(path: Path) -> list[dict | None]:
+    """Per demo, the segmenter parameters of its stored boundaries (None where it has none)."""
+    with open_dataset(path) as f:
+        groups = [f["data"][k] for k in demo_keys(f)]
+        return [json.loads(g["subtask_boundaries"].attrs["params"]) if "subtask_boundaries" in g else None
+                for g in groups]
+
+
 def ensure_segmentation(path: Path) -> dict:
     """Segment the demos from gaze unless every demo already has boundaries; returns the
     segmenter's parameters. An existing segmentation is kept whatever its parameters, so one made
     with ``gazegoal segment --window 5`` (or without refinement) is what the policy trains on.
     Position only: CLIP weights need the model hub."""
-    with open_dataset(path) as f:
-        groups = [f["data"][k] for k in demo_keys(f)]
-        stored = {g["subtask_boundaries"].attrs.get("params") for g in groups if "subtask_boundaries" in g}
-        complete = all("subtask_boundaries" in g for g in groups)
-    if complete and len(stored) == 1:
-        return json.loads(stored.pop())
+    stored = segmentation_params(path)
+    if None not in stored and all(params == stored[0] for params in stored):
+        return stored[0]
     config = SegmenterConfig(use_feat=False)
     print(segment_dataset(path, config, write=True).summary())
     return config.to_dict()
@@ -98,11 +103,7 @@ def ensure_test_dataset(config: TrainConfig, segmentation: dict) -> Path:
     if shared:
         raise DatasetError(f"--test-dataset {path} shares demo seeds with --dataset {config.dataset} (seed "
                            f"{min(shared)}, {len(shared)} in all): a test set must start from placements training never saw")
-    with open_dataset(path) as f:
-        groups = [f["data"][k] for k in demo_keys(f)]
-        stored = [json.loads(g["subtask_boundaries"].attrs["params"]) if "subtask_boundaries" in g else None
-                  for g in groups]
-    if any(params != segmentation for params in stored):
+    if any(params != segmentation for params in segmentation_params(path)):
         print(segment_dataset(path, SegmenterConfig.from_dict(segmentation), write=True).summary())
     return path
 
