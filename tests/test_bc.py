@@ -84,6 +84,8 @@ def test_bc_with_stereo_image_goals(data, test_set, tmp_path):
         (["--goal-noise", "-0.1"], "--goal-noise: expected a finite number >= 0, got -0.1"),
         (["--goal-noise", "nan"], "--goal-noise: expected a finite number >= 0, got nan"),
         (["--lr", "0"], "--lr: expected a finite number > 0, got 0.0"),
+        (["--lr-schedule", "step"], "--lr-schedule: expected one of constant, cosine, got 'step'"),
+        (["--ema", "1"], "--ema: expected a number in [0, 1), got 1.0"),
         (["--valid-fraction", "1"], "--valid-fraction: expected a number in (0, 1), got 1.0"),
         (["--control-loop", "quick"], "--control-loop: expected one of lean, fast, stock, got 'quick'"),
         (["--demos", "0"], "--demos: expected an integer >= 1, got 0"),
@@ -263,6 +265,44 @@ def test_rollout_selection_keeps_the_epoch_whose_rollouts_did_best():
     assert kept == 5, "the best successes, then sub-tasks done, the later of a tie"
     assert all(torch.equal(policy.state_dict()[k], seen[2][k]) for k in seen[2])
     assert min(range(9), key=lambda e: log[e]["valid_nll"]) != kept, "not the NLL's choice"
+
+
+def test_ema_keeps_the_moving_average_of_the_trained_weights():
+    """With --ema the weights validated, selected and kept are the exponential moving average of
+    the raw weights after each minibatch (the raw trajectory is the one training without it takes)."""
+    import gymnasium as gym
+    import numpy as np
+    import torch
+
+    from gazegoal.training.policy import fit, make_policy
+
+    space = gym.spaces.Dict({k: gym.spaces.Box(-10, 10, (3,), np.float32)
+                             for k in ("observation", "achieved_goal", "desired_goal")})
+    x = {k: torch.randn(32, 3, generator=torch.Generator().manual_seed(0)) for k in space.spaces}
+    y = torch.tanh(x["observation"][:, :2])
+
+    def train(ema):
+        torch.manual_seed(0)
+        policy = make_policy(space, gym.spaces.Box(-1, 1, (2,), np.float32), 1, 1e-2, x)
+        seen = []
+
+        def select(p):
+            seen.append({k: v.clone() for k, v in p.state_dict().items()})
+            return {"select_success": 0.0, "select_progress": 0.0}  # ties: the last epoch is kept
+
+        fit(policy, (x, y), (x, y), epochs=6, batch_size=32, lr=1e-2, goal_noise=0.0, seed=0, select=select,
+            lr_schedule="cosine", ema=ema)  # one minibatch per epoch
+        return policy.state_dict(), seen
+
+    _, raw = train(0.0)
+    kept, averaged = train(0.7)
+    expected = dict(raw[0])
+    for step in raw[1:]:
+        expected = {k: 0.7 * expected[k] + 0.3 * step[k] if expected[k].is_floating_point() else step[k]
+                    for k in expected}
+    assert all(torch.allclose(kept[k], expected[k], atol=1e-6) for k in expected), "the average is kept"
+    assert all(torch.allclose(averaged[-1][k], expected[k], atol=1e-6) for k in expected), "and selected"
+    assert not all(torch.allclose(kept[k], raw[-1][k]) for k in expected), "not the raw weights"
 
 
 def test_a_test_set_sharing_a_placement_with_the_training_set_is_refused(data, tmp_path):

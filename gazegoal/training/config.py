@@ -33,6 +33,7 @@ from gazegoal.registration import GOAL_SOURCES
 
 
 SELECTIONS = ("rollouts", "nll")  # how the kept epoch is chosen (--select)
+LR_SCHEDULES = ("constant", "cosine")  # --lr-schedule
 TEST_SEED = 1_000_000  # the first seed of a test set's collection: past any training collection's
 
 
@@ -77,6 +78,9 @@ class TrainConfig:
     select_episodes: int = arg(10, "selection rollouts per check, at most one per validation demo")
     batch_size: int = arg(256, "minibatch size")
     lr: float = arg(1e-3, "Adam learning rate")
+    lr_schedule: str = arg("constant", "learning rate over the epochs: constant | cosine (decayed to 0 at the last)")
+    ema: float = arg(0.0, "decay per minibatch of an exponential moving average of the weights, which is what is "
+                          "validated, selected and kept (Diffusion Policy's); 0: the raw weights")
     chunk: int = arg(10, "actions predicted per step (ACT's action chunks); rollouts average their overlap; "
                                "1: a policy SB3 can fine-tune on the env as it is")
     goal_noise: float = arg(0.5, "std of Gaussian noise added to training goals, in the goals' own stds")
@@ -110,7 +114,7 @@ class TrainConfig:
         except ValueError as exc:
             raise ValueError(f"--goals/--horizon: {exc}") from None
         choices = {"task": tuple(TASKS), "goal_source": GOAL_SOURCES, "control_loop": LOOPS,
-                   "goal_images": ("none", *GOAL_IMAGES), "select": SELECTIONS}
+                   "goal_images": ("none", *GOAL_IMAGES), "select": SELECTIONS, "lr_schedule": LR_SCHEDULES}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{flag(name)}: expected one of {', '.join(allowed)}, got {getattr(self, name)!r}")
@@ -128,6 +132,8 @@ class TrainConfig:
                              f"{self.dataset!r}")
         if not (math.isfinite(self.lr) and self.lr > 0):
             raise ValueError(f"--lr: expected a finite number > 0, got {self.lr}")
+        if not 0 <= self.ema < 1:
+            raise ValueError(f"--ema: expected a number in [0, 1), got {self.ema}")
         if not 0 < self.valid_fraction < 1:
             raise ValueError(f"--valid-fraction: expected a number in (0, 1), got {self.valid_fraction}")
         if self.goal_images != "none" and (self.goal_source != "demo" or self.goals == "none"):

@@ -1,6 +1,8 @@
 """The cloned policy: SB3's ``MultiInputActorCriticPolicy`` (a 256x256 MLP) over the wrapper's Dict
 observation, its inputs standardised with the training demos' statistics, trained by maximum
-likelihood of the expert's actions (or of their next ``chunk`` actions, ACT's action chunks).
+likelihood of the expert's actions (or of their next ``chunk`` actions, ACT's action chunks),
+optionally with a cosine-decayed learning rate and an exponential moving average of the weights
+(Diffusion Policy's recipe): the averaged weights are the ones validated, selected and kept.
 
 The policy can be fine-tuned with SB3's PPO or SAC (or SAC + HER on the wrapper's
 ``compute_reward``); behaviour cloning trains only its action head, not its value head.
@@ -18,6 +20,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 from stable_baselines3.common.torch_layers import CombinedExtractor
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from tqdm import tqdm
 
 NET_ARCH = [256, 256]
@@ -81,14 +84,21 @@ def nll(policy, obs: dict, actions: torch.Tensor) -> torch.Tensor:
 def fit(policy, train: tuple[dict, torch.Tensor], valid: tuple[dict, torch.Tensor], *, epochs: int,
         batch_size: int, lr: float, goal_noise: float, seed: int, writer=None,
         select: Callable[[MultiInputActorCriticPolicy], dict] | None = None,
-        select_every: int = 1) -> tuple[list[dict], int]:
-    """Adam on the NLL of the training demos' actions. The policy ends with the weights of the epoch
-    kept: without ``select``, the lowest validation NLL (robomimic's best-validation checkpoint);
-    with it, ``select(policy)`` is called every ``select_every`` epochs and at the last, and the
-    epoch whose rollouts succeed most (then complete most sub-tasks) is kept. Ties go to the later
-    epoch. Returns the per-epoch log and the epoch kept."""
+        select_every: int = 1, lr_schedule: str = "constant", ema: float = 0.0) -> tuple[list[dict], int]:
+    """Adam on the NLL of the training demos' actions, its learning rate constant or decayed along
+    a cosine to 0 at the last epoch (``lr_schedule``). With ``ema`` > 0, an exponential moving
+    average of the weights (decay ``ema`` per minibatch) is what each epoch validates and selects.
+
+    The policy ends with the weights of the epoch kept: without ``select``, the lowest validation
+    NLL (robomimic's best-validation checkpoint); with it, ``select(policy)`` is called every
+    ``select_every`` epochs and at the last, and the epoch whose rollouts succeed most (then
+    complete most sub-tasks) is kept. Ties go to the later epoch. Returns the per-epoch log and the
+    epoch kept."""
     (x_train, y_train), (x_valid, y_valid) = train, valid
     optimizer = torch.optim.Adam(policy.parameters(), lr=lr)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, epochs) if lr_schedule == "cosine" else None
+    averaged = AveragedModel(policy, multi_avg_fn=get_ema_multi_avg_fn(ema), use_buffers=True) if ema else None
+    judged = averaged.module if averaged else policy  # the weights validated, selected and kept
     goal_std = policy.features_extractor.std_desired_goal  # the std the policy standardises goals by
     generator = torch.Generator().manual_seed(seed)
     log, best, best_score, best_epoch = [], None, None, -1
@@ -107,10 +117,14 @@ def fit(policy, train: tuple[dict, torch.Tensor], valid: tuple[dict, torch.Tenso
                 optimizer.zero_grad()
                 loss.backward()
                 optimizer.step()
+                if averaged:
+                    averaged.update_parameters(policy)
                 losses.append(loss.item())
-            policy.eval()
+            if schedule:
+                schedule.step()
+            judged.eval()
             with torch.no_grad():
-                valid_nll = float(nll(policy, x_valid, y_valid))
+                valid_nll = float(nll(judged, x_valid, y_valid))
         except ValueError as exc:  # torch refuses a Gaussian whose parameters became NaN
             raise FloatingPointError(f"training diverged at epoch {epoch} (the policy's outputs are not finite); "
                                      f"try a smaller --lr than {lr}") from exc
@@ -121,10 +135,10 @@ def fit(policy, train: tuple[dict, torch.Tensor], valid: tuple[dict, torch.Tenso
         elif select is None:
             score = (-valid_nll,)
         elif (epoch + 1) % select_every == 0 or epoch == epochs - 1:
-            log[-1].update(select(policy))
+            log[-1].update(select(judged))
             score = (log[-1]["select_success"], log[-1]["select_progress"])
         if score is not None and (best_score is None or score >= best_score):
-            best, best_score, best_epoch = copy.deepcopy(policy.state_dict()), score, epoch
+            best, best_score, best_epoch = copy.deepcopy(judged.state_dict()), score, epoch
         if writer:
             writer.add_scalars("nll", {k: log[-1][k] for k in ("train_nll", "valid_nll")}, epoch)
             if "select_success" in log[-1]:

@@ -97,7 +97,8 @@ def run(config: TrainConfig) -> dict | None:
         with RolloutSelection(config, valid, action_dim, gripper_dims) if rollouts else nullcontext() as select:
             log, kept = fit(policy, (x_train, y_train), (x_valid, y_valid), epochs=config.epochs,
                             batch_size=config.batch_size, lr=config.lr, goal_noise=config.goal_noise, seed=config.seed,
-                            writer=writer, select=select, select_every=config.select_every)
+                            writer=writer, select=select, select_every=config.select_every,
+                            lr_schedule=config.lr_schedule, ema=config.ema)
         if writer:
             writer.close()
         write_json(run_dir / "train_log.json", log)

@@ -39,7 +39,7 @@ UNUSED = IRRELEVANT + ("dataset", "demos", "action_noise", "test_demos", "test_d
 # fields added after runs were first named enter a name only away from these values, so a run made
 # before the field existed keeps its name. Each is the value those runs had: "lean" is bit for bit
 # the stock loop they ran with, whatever the default loop becomes.
-ADDED = {"chunk": 1, "goal_noise": 0.0, "control_loop": "lean", "select": "nll"}
+ADDED = {"chunk": 1, "goal_noise": 0.0, "control_loop": "lean", "select": "nll", "lr_schedule": "constant", "ema": 0.0}
 
 
 def _named(config: TrainConfig, names) -> dict:
