@@ -1,4 +1,5 @@
-"""Figures: change scores (the paper's Fig. 3), a segmentation strip (Fig. 4), sweep heatmaps."""
+"""Figures: change scores (the paper's Fig. 3), a segmentation strip (Fig. 4), sweep heatmaps, the
+downstream study's success bars and paired differences."""
 
 from __future__ import annotations
 
@@ -98,3 +99,21 @@ def _save(fig, path):
         fig.savefig(path, dpi=120)
         plt.close(fig)
     return fig
+
+
+def paired_differences(rows: list[dict], path=None):
+    """One line per hypothesis tested: the mean paired difference (gaze - X) with its 95 % interval,
+    and the hypothesis' margin as a tick (``rows``: label, mean, low, high, margin)."""
+    fig, ax = plt.subplots(figsize=(6.5, 0.35 * len(rows) + 1.2))
+    y = np.arange(len(rows))[::-1]
+    means = np.array([r["mean"] for r in rows])
+    err = [means - [r["low"] for r in rows], [r["high"] for r in rows] - means]
+    ax.errorbar(means, y, xerr=err, fmt="o", color="tab:blue", capsize=3)
+    ax.scatter([r["margin"] for r in rows], y, marker="|", s=200, color="tab:red", label="margin")
+    ax.axvline(0, color="grey", lw=0.8)
+    ax.set_yticks(y, [r["label"] for r in rows], fontsize=8)
+    ax.set_xlim(-1, 1)
+    ax.set_xlabel("paired difference in success, gaze - X (95 % two-level bootstrap)")
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)

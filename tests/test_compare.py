@@ -1,5 +1,6 @@
 """train/compare.py on a tiny configuration: segmenter variants, result files, resuming."""
 
+import csv
 import json
 import os
 import subprocess
@@ -7,6 +8,8 @@ import sys
 from pathlib import Path
 
 import h5py
+
+from gazegoal.study import load_episodes, load_runs
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -49,10 +52,24 @@ def test_compare_trains_each_setting_on_its_own_segmentation_and_resumes(dataset
     assert all(f"| {name} | " in table for name in ("gaze", "gaze-norefine", "none"))
     assert len((out / "results.csv").read_text().splitlines()) == 4 and (out / "results.png").stat().st_size > 0
 
-    again = compare(*flags)
+    results = tmp_path / "results"
+    again = compare(*flags, "--results", str(results))
     assert again.returncode == 0 and "train NLL" not in again.stdout, "finished runs are not redone"
 
-    learned = compare(*flags, "--goal-source", "learned", "--runs", str(out), "--out", str(tmp_path / "learned"))
+    learned = compare(*flags, "--goal-source", "learned", "--runs", str(out), "--out", str(tmp_path / "learned"),
+                      "--results", str(results))
     assert learned.returncode == 0 and "train NLL" not in learned.stdout, "the same policies, evaluated again"
     assert "goal source learned" in (tmp_path / "learned" / "results.md").read_text()
     assert len(list(out.glob("*/*/eval-*/metrics.json"))) == 6
+
+    # the study's rows: one file per run, each episode's initial state its placement's seed
+    with h5py.File(test) as f:
+        test_seed = int(f["data/demo_0"].attrs["seed"])
+    rows = {r["goal_source"]: r for r in load_episodes(results) if r["setting"] == "gaze-norefine"}
+    assert sorted(p.name for p in (results / "OpenCap").glob("*.csv")) == sorted(
+        ["runs.csv"] + [f"{s}-{source}-s0.csv" for s in ("gaze", "gaze-norefine", "none") for source in ("demo", "learned")])
+    assert rows["demo"]["initial_state"] == str(test_seed), "demo goals: the test demo's collection seed"
+    (episode,) = csv.DictReader(open(next((out / "gaze-norefine").glob("*/eval-learned-*/episodes.csv"))))
+    assert rows["learned"]["initial_state"] == episode["seed"] and rows["learned"]["steps"] == int(episode["length"])
+    (run,) = [r for r in load_runs(results) if r["setting"] == "none" and r["goal_source"] == "demo"]
+    assert run["kept_epoch"] == "0" and run["select_success"] != "", "the kept epoch and its selection score"

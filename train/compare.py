@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import os
 import shutil
 import sys
@@ -42,10 +43,15 @@ from gazegoal.metrics import wilson
 from gazegoal.pipeline import segment_dataset
 from gazegoal.plots import result_bars
 from gazegoal.segment import SegmenterConfig
+from gazegoal.study import write_run
+from gazegoal.wrappers import DemoOrder
 from gazegoal.training import TrainConfig, run
 from gazegoal.training.config import add_fields, arg, build
 from gazegoal.training.cluster import connect, run_all
-from gazegoal.training.data import ensure_dataset, ensure_images, ensure_segmentation, ensure_test_dataset
+from gazegoal.training.data import (demo_seeds, ensure_dataset, ensure_images, ensure_segmentation, ensure_test_dataset,
+                                    split)
+from gazegoal.training.rollouts import eval_env_kwargs
+from gazegoal.training.runs import evaluation_folder, run_folder
 
 
 @dataclass
@@ -58,6 +64,8 @@ class StudyConfig:
     runs: str = arg("", "folder of the bc.py runs and segmented copies; default --out")
     ray: str = arg("", "run the grid as Ray tasks, one per run: --ray (a local instance) or --ray ADDRESS (a "
                        "cluster: auto, HOST:6379, ray://HOST:10001); the same results as without", const="local")
+    results: str = arg("", "also write every evaluated episode under this folder, one CSV per run (docs/results for "
+                           "the study, which train/report.py reads)")
 
 
 # bc.py's defaults that a study changes: more demos, shorter training, demo goals (which isolate the
@@ -168,7 +176,35 @@ def main(argv: list[str] | None = None) -> int:
              "subtasks_done": metrics["mean_subtasks_done"], "length": metrics["mean_length"]}
             for (name, config), metrics in zip(grid, results)]
     write_results(rows, out, study, base)
+    if study.results:
+        for (name, config), metrics in zip(grid, results):
+            export_episodes(Path(study.results), name, config, metrics)
+        print(f"episodes of {len(grid)} runs in {study.results}/{base.task}/")
     return 0
+
+
+def export_episodes(results: Path, setting: str, config: TrainConfig, metrics: dict) -> Path:
+    """A run's evaluated episodes as the study's rows (:mod:`gazegoal.study`). An episode's initial
+    state is named by its placement's seed: the evaluated demo's collection seed with demo goals,
+    the episode's reset seed with learned ones (a fresh placement)."""
+    run_dir = run_folder(config, metrics["data"], metrics["segmentation"])
+    with open(evaluation_folder(config, run_dir, metrics.get("test")) / "episodes.csv", newline="") as fh:
+        episodes = list(csv.DictReader(fh))
+    placement = lambda seed: seed  # noqa: E731
+    if config.goal_source == "demo":
+        where = eval_env_kwargs(config, *split(Path(config.dataset), config.valid_fraction))
+        seeds = demo_seeds(Path(where["dataset"]))
+        evaluated = [seeds[name] for name in where["demos"] or seeds]
+        placement = lambda seed: evaluated[DemoOrder(len(evaluated)).pick(seed)]  # noqa: E731
+    rows = [{"task": config.task, "setting": setting, "goal_source": config.goal_source, "seed": config.seed,
+             "episode": e["episode"], "initial_state": placement(int(e["seed"])), "success": e["success"],
+             "subtasks_done": e["progress"], "steps": e["length"]} for e in episodes]
+    log = json.loads((run_dir / "train_log.json").read_text())
+    kept = next((entry for entry in log if entry.get("kept")), {})
+    return write_run(results, rows, {"task": config.task, "setting": setting, "goal_source": config.goal_source,
+                                     "seed": config.seed, "run": run_dir.name, "kept_epoch": kept.get("epoch", ""),
+                                     "select_success": kept.get("select_success", ""),
+                                     "select_progress": kept.get("select_progress", "")})
 
 
 def write_results(rows: list[dict], out: Path, study: StudyConfig, base: TrainConfig) -> None:

@@ -82,10 +82,10 @@ def demo_names(path: Path) -> list[str]:
         return demo_keys(f)
 
 
-def demo_seeds(path: Path) -> set[int]:
-    """The collection seeds of a dataset's demos: one seed, one placement."""
+def demo_seeds(path: Path) -> dict[str, int]:
+    """The collection seed of each of a dataset's demos, in the file's order: one seed, one placement."""
     with open_dataset(path) as f:
-        return {int(f["data"][k].attrs["seed"]) for k in demo_keys(f)}
+        return {k: int(f["data"][k].attrs["seed"]) for k in demo_keys(f)}
 
 
 def ensure_test_dataset(config: TrainConfig, segmentation: dict) -> Path:
@@ -99,7 +99,7 @@ def ensure_test_dataset(config: TrainConfig, segmentation: dict) -> Path:
         raise DatasetError(f"--test-dataset {path}: no such dataset, and no folder {path.parent} to collect one into")
     else:
         _collect(config, path, config.test_demos, TEST_SEED)
-    shared = demo_seeds(path) & demo_seeds(Path(config.dataset))
+    shared = set(demo_seeds(path).values()) & set(demo_seeds(Path(config.dataset)).values())
     if shared:
         raise DatasetError(f"--test-dataset {path} shares demo seeds with --dataset {config.dataset} (seed "
                            f"{min(shared)}, {len(shared)} in all): a test set must start from placements training never saw")

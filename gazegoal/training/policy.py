@@ -92,8 +92,8 @@ def fit(policy, train: tuple[dict, torch.Tensor], valid: tuple[dict, torch.Tenso
     The policy ends with the weights of the epoch kept: without ``select``, the lowest validation
     NLL (robomimic's best-validation checkpoint); with it, ``select(policy)`` is called every
     ``select_every`` epochs and at the last, and the epoch whose rollouts succeed most (then
-    complete most sub-tasks) is kept. Ties go to the later epoch. Returns the per-epoch log and the
-    epoch kept."""
+    complete most sub-tasks) is kept. Ties go to the later epoch. Returns the per-epoch log (the
+    kept epoch's entry marked ``"kept": True``) and the epoch kept."""
     (x_train, y_train), (x_valid, y_valid) = train, valid
     optimizer = torch.optim.Adam(policy.parameters(), lr=lr)
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, epochs) if lr_schedule == "cosine" else None
@@ -147,4 +147,5 @@ def fit(policy, train: tuple[dict, torch.Tensor], valid: tuple[dict, torch.Tenso
         raise FloatingPointError(f"the validation NLL is not finite at any of the {epochs} epochs (last: "
                                  f"{log[-1]['valid_nll']}): training diverged; try a smaller --lr")
     policy.load_state_dict(best)
+    log[best_epoch]["kept"] = True
     return log, best_epoch

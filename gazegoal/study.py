@@ -1,0 +1,168 @@
+"""The downstream study's results and their analysis (docs/hypotheses.md): every evaluated episode
+as one row of a per-run CSV, paired differences between goal settings with a two-level bootstrap
+over training seeds and initial states, and the verdict each hypothesis gets from its interval.
+
+Files, under one results folder (``docs/results/`` for the study)::
+
+    <task>/<setting>-<goal_source>-s<seed>.csv   one row per episode (EPISODE_FIELDS)
+    <task>/runs.csv                               one row per run: its folder, kept epoch and selection score
+
+A pair of settings is compared on the training seeds both have, episode by episode: the same
+training seed, episode index and initial state (a mismatch is refused, not averaged over).
+
+    >>> diffs = {0: np.array([1, 0, 1, 0]), 1: np.array([1, 1, 0, 1])}   # gaze - X, per seed and episode
+    >>> mean, low, high = bootstrap(diffs, resamples=2000)
+    >>> round(mean, 3), low <= mean <= high
+    (0.625, True)
+    >>> verdict(0.05, 0.30, 0.0), verdict(-0.2, 0.1, 0.0), verdict(-0.30, -0.12, -0.10)
+    ('supported', 'undetermined', 'refuted')
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+EPISODE_FIELDS = ("task", "setting", "goal_source", "seed", "episode", "initial_state", "success", "subtasks_done",
+                  "steps")
+RUN_FIELDS = ("task", "setting", "goal_source", "seed", "run", "kept_epoch", "select_success", "select_progress")
+RESAMPLES = 10_000
+FIXED = ("fixed H=5", "fixed H=10", "fixed H=20")  # H1's candidates: the best on the validation split
+
+
+@dataclass(frozen=True)
+class Hypothesis:
+    """gaze - ``against`` > ``margin``, on ``tasks`` (empty: every task)."""
+
+    name: str
+    against: str  # a setting, or "best fixed" (the fixed horizon whose selection rollouts did best)
+    margin: float
+    tasks: tuple[str, ...] = ()
+
+
+HYPOTHESES = (
+    Hypothesis("H1", "best fixed", 0.0),
+    Hypothesis("H2", "none", 0.0),
+    Hypothesis("H3", "oracle", -0.10),
+    Hypothesis("H4", "gaze-norefine", 0.0, ("OpenCap",)),
+    Hypothesis("H5", "final", 0.0, ("WrapCandy", "OpenCap")),
+)
+
+
+def episode_file(results: Path, task: str, setting: str, goal_source: str, seed: int) -> Path:
+    return Path(results) / task / f"{setting.replace(' ', '').replace('=', '')}-{goal_source}-s{seed}.csv"
+
+
+def _write_csv(path: Path, fields: tuple[str, ...], rows: list[dict]) -> None:
+    """Written whole under a temporary name, then renamed: a reader never sees half a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".partial")
+    with open(tmp, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(fields))
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, path)
+
+
+def write_run(results: Path, episodes: list[dict], run: dict) -> Path:
+    """One run's episode rows into their own file, and its row into ``<task>/runs.csv`` (replacing
+    an earlier row of the same task, setting, goal source and seed). Returns the episode file."""
+    path = episode_file(results, run["task"], run["setting"], run["goal_source"], run["seed"])
+    _write_csv(path, EPISODE_FIELDS, episodes)
+    index = path.parent / "runs.csv"
+    same = lambda row: all(str(row[k]) == str(run[k]) for k in ("setting", "goal_source", "seed"))  # noqa: E731
+    rows = [row for row in _read(index) if not same(row)] if index.exists() else []
+    _write_csv(index, RUN_FIELDS, rows + [run])
+    return path
+
+
+def _read(path: Path) -> list[dict]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def load_episodes(results: Path) -> list[dict]:
+    """Every episode row under ``results`` (success and counts as numbers)."""
+    rows = []
+    for path in sorted(Path(results).glob("*/*.csv")):
+        if path.name == "runs.csv":
+            continue
+        for row in _read(path):
+            missing = set(EPISODE_FIELDS) - set(row)
+            if missing:
+                raise ValueError(f"{path}: expected the columns {', '.join(EPISODE_FIELDS)}, missing {sorted(missing)}")
+            rows.append(row | {"seed": int(row["seed"]), "episode": int(row["episode"]),
+                               "success": row["success"] in ("True", "1"), "subtasks_done": int(row["subtasks_done"]),
+                               "steps": int(row["steps"])})
+    return rows
+
+
+def load_runs(results: Path) -> list[dict]:
+    return [row for path in sorted(Path(results).glob("*/runs.csv")) for row in _read(path)]
+
+
+def successes(rows: list[dict], task: str, setting: str, goal_source: str) -> dict[int, dict[tuple, bool]]:
+    """Per training seed, ``(episode, initial_state) -> success`` of one setting."""
+    out: dict[int, dict[tuple, bool]] = {}
+    for r in rows:
+        if (r["task"], r["setting"], r["goal_source"]) == (task, setting, goal_source):
+            out.setdefault(r["seed"], {})[(r["episode"], r["initial_state"])] = r["success"]
+    return out
+
+
+def paired(rows: list[dict], task: str, goal_source: str, a: str, b: str) -> dict[int, np.ndarray]:
+    """Per training seed both settings have, success of ``a`` minus success of ``b`` per episode."""
+    of_a, of_b = successes(rows, task, a, goal_source), successes(rows, task, b, goal_source)
+    diffs = {}
+    for seed in sorted(set(of_a) & set(of_b)):
+        if of_a[seed].keys() != of_b[seed].keys():
+            raise ValueError(f"{task} {goal_source} seed {seed}: {a!r} and {b!r} were not evaluated on the same "
+                             "episodes and initial states; they cannot be paired")
+        keys = sorted(of_a[seed])
+        diffs[seed] = np.array([int(of_a[seed][k]) - int(of_b[seed][k]) for k in keys])
+    return diffs
+
+
+def bootstrap(diffs: dict[int, np.ndarray], resamples: int = RESAMPLES, confidence: float = 0.95,
+              seed: int = 0) -> tuple[float, float, float]:
+    """The mean paired difference (over seeds of each seed's mean) and its percentile interval from
+    a two-level bootstrap: training seeds resampled with replacement, then each drawn seed's
+    episodes resampled with replacement."""
+    groups = list(diffs.values())
+    if not groups or any(len(g) == 0 for g in groups):
+        raise ValueError("bootstrap: expected at least one seed with episodes")
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(0, len(groups), size=(resamples, len(groups)))
+    slot_means = np.empty(picks.shape)
+    for g, group in enumerate(groups):
+        drawn = picks == g
+        episodes = rng.integers(0, len(group), size=(int(drawn.sum()), len(group)))
+        slot_means[drawn] = group[episodes].mean(1)
+    alpha = (1 - confidence) / 2
+    low, high = np.quantile(slot_means.mean(1), [alpha, 1 - alpha])
+    return float(np.mean([g.mean() for g in groups])), float(low), float(high)
+
+
+def verdict(low: float, high: float, margin: float) -> str:
+    """docs/hypotheses.md's rule: the interval wholly above the margin supports, wholly below refutes."""
+    if low > margin:
+        return "supported"
+    if high < margin:
+        return "refuted"
+    return "undetermined"
+
+
+def best_fixed(runs: list[dict], task: str) -> str | None:
+    """The fixed horizon whose selection rollouts (validation demos, never the test episodes)
+    succeeded most on average over its seeds; None when no fixed setting has run."""
+    scores = {}
+    for setting in FIXED:
+        chosen = [float(r["select_success"]) for r in runs
+                  if r["task"] == task and r["setting"] == setting and r["select_success"] not in ("", None)]
+        if chosen:
+            scores[setting] = float(np.mean(chosen))
+    return max(scores, key=scores.get) if scores else None

@@ -1,0 +1,89 @@
+"""The study's analysis (gazegoal.study, train/report.py): pairing, the two-level bootstrap, verdicts."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gazegoal.study import bootstrap, load_episodes, paired, verdict, write_run
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def simulated_run(results, setting, seed, rate, rng, episodes=20):
+    rows = [{"task": "OpenCap", "setting": setting, "goal_source": "demo", "seed": seed, "episode": i,
+             "initial_state": 1_000_000 + i, "success": bool(rng.random() < rate), "subtasks_done": 1, "steps": 100}
+            for i in range(episodes)]
+    write_run(results, rows, {"task": "OpenCap", "setting": setting, "goal_source": "demo", "seed": seed,
+                              "run": f"run-{setting}-{seed}", "kept_epoch": 99, "select_success": rate,
+                              "select_progress": 1.0})
+
+
+def test_the_bootstrap_interval_covers_the_true_difference_about_95_percent_of_the_time():
+    """Studies simulated with seed-level variation (each seed's rate drawn around the setting's):
+    the two-level interval must cover the true difference at close to its nominal rate, where an
+    episode-only bootstrap would be too narrow."""
+    rng = np.random.default_rng(0)
+    covered, narrow = 0, 0
+    for _ in range(200):
+        seed_effect = rng.normal(0.2, 0.15, size=5)  # true mean difference 0.2
+        diffs = {s: (rng.random(50) < 0.4 + seed_effect[s]).astype(int) - (rng.random(50) < 0.4).astype(int)
+                 for s in range(5)}
+        _, low, high = bootstrap(diffs, resamples=1000, seed=int(rng.integers(1 << 30)))
+        covered += low <= 0.2 <= high
+        pooled = np.concatenate(list(diffs.values()))
+        means = [rng.choice(pooled, len(pooled)).mean() for _ in range(300)]
+        narrow += np.quantile(means, 0.025) <= 0.2 <= np.quantile(means, 0.975)
+    assert 0.88 <= covered / 200 <= 0.99, covered
+    assert narrow < covered, "pooling episodes ignores the seeds' spread"
+
+
+def test_verdicts_follow_the_interval_and_the_margin():
+    assert verdict(0.01, 0.2, 0.0) == "supported"
+    assert verdict(-0.3, -0.01, 0.0) == "refuted"
+    assert verdict(-0.05, 0.05, 0.0) == "undetermined"
+    assert verdict(-0.09, 0.02, -0.10) == "supported", "H3's margin is -0.10, not 0"
+
+
+def test_settings_are_paired_by_seed_and_initial_state_and_a_mismatch_is_refused(tmp_path):
+    rng = np.random.default_rng(1)
+    for seed in range(3):
+        simulated_run(tmp_path, "gaze", seed, 1.0, rng)
+        simulated_run(tmp_path, "none", seed, 0.0, rng)
+    simulated_run(tmp_path, "oracle", 0, 0.5, rng)
+    rows = load_episodes(tmp_path)
+    diffs = paired(rows, "OpenCap", "demo", "gaze", "none")
+    assert sorted(diffs) == [0, 1, 2] and all((d == 1).all() for d in diffs.values())
+    assert bootstrap(diffs, resamples=500) == (1.0, 1.0, 1.0)
+    assert sorted(paired(rows, "OpenCap", "demo", "gaze", "oracle")) == [0], "only the seeds both have"
+
+    other = tmp_path / "OpenCap" / "oracle-demo-s0.csv"
+    other.write_text(other.read_text().replace("1000003", "2000003"))
+    with pytest.raises(ValueError, match="seed 0: 'gaze' and 'oracle' were not evaluated on the same episodes"):
+        paired(load_episodes(tmp_path), "OpenCap", "demo", "gaze", "oracle")
+
+
+def test_report_regenerates_the_page_from_the_files(tmp_path):
+    rng = np.random.default_rng(2)
+    for seed in range(3):
+        for setting, rate in (("gaze", 0.9), ("none", 0.1), ("fixed H=10", 0.5), ("fixed H=20", 0.3)):
+            simulated_run(tmp_path, setting, seed, rate, rng)
+    result = subprocess.run([sys.executable, str(ROOT / "train" / "report.py"), "--results", str(tmp_path),
+                             "--resamples", "500"], capture_output=True, text=True, check=False)
+    assert result.returncode == 0, result.stderr[-2000:]
+    page = (tmp_path / "README.md").read_text()
+    assert "| gaze | " in page and "| fixed H=10 | " in page
+    h1 = next(line for line in page.splitlines() if line.startswith("| H1 |"))
+    assert "fixed H=10" in h1 and "supported" in h1, "the best fixed horizon by selection, not by test success"
+    h2 = next(line for line in page.splitlines() if line.startswith("| H2 |"))
+    assert "| 3 |" in h2 and h2.endswith("| supported |")
+    assert "| H3 | oracle | 0 |" in page and "not run" in page
+    assert (tmp_path / "differences.png").stat().st_size and (tmp_path / "opencap-demo.png").stat().st_size
+
+    (tmp_path / "OpenCap" / "broken.csv").write_text("task,setting\nOpenCap,gaze\n")
+    result = subprocess.run([sys.executable, str(ROOT / "train" / "report.py"), "--results", str(tmp_path)],
+                            capture_output=True, text=True, check=False)
+    assert result.returncode == 2 and "broken.csv: expected the columns" in result.stderr
+    assert "Traceback" not in result.stderr
