@@ -89,6 +89,30 @@ def boundaries_from_subtask(subtask: np.ndarray) -> np.ndarray:
     return np.concatenate([[0], changes, [len(subtask)]]).astype(np.int64)
 
 
+def perturb_boundaries(boundaries, shift: int = 0, count: int = 0) -> np.ndarray:
+    """A segmentation error of known size (the dose-response study): every interior boundary moved
+    ``shift`` steps (later when positive), kept inside the demo, boundaries that meet merged; then
+    with ``count=-1`` the middle interior boundary missing, with ``count=1`` an extra one in the
+    middle of the longest segment.
+
+        >>> perturb_boundaries([0, 90, 200, 250], shift=-5).tolist()
+        [0, 85, 195, 250]
+        >>> perturb_boundaries([0, 90, 200, 250], count=-1).tolist(), perturb_boundaries([0, 90, 250], count=1).tolist()
+        ([0, 90, 250], [0, 90, 170, 250])
+    """
+    b = np.asarray(boundaries, dtype=np.int64)
+    if count not in (-1, 0, 1):
+        raise ValueError(f"perturb_boundaries: expected count -1, 0 or 1, got {count}")
+    interior = np.unique(np.clip(b[1:-1] + shift, 1, b[-1] - 1))
+    if count == -1 and len(interior):
+        interior = np.delete(interior, len(interior) // 2)
+    edges = np.concatenate([[0], interior, [b[-1]]])
+    if count == 1:
+        longest = int(np.argmax(np.diff(edges)))
+        edges = np.insert(edges, longest + 1, (edges[longest] + edges[longest + 1]) // 2)
+    return edges.astype(np.int64)
+
+
 def goal_indices(scheme: str, length: int, boundaries: np.ndarray | None = None, horizon: int = 10) -> np.ndarray:
     """Per step, the index of its goal frame (``none``: -1)."""
     check_scheme(scheme, horizon)

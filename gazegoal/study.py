@@ -32,6 +32,11 @@ EPISODE_FIELDS = ("task", "setting", "goal_source", "seed", "episode", "initial_
 RUN_FIELDS = ("task", "setting", "goal_source", "seed", "run", "kept_epoch", "select_success", "select_progress")
 RESAMPLES = 10_000
 FIXED = ("fixed H=5", "fixed H=10", "fixed H=20")  # H1's candidates: the best on the validation split
+# D, the dose-response: settings trained on the true boundaries perturbed (gazegoal.goals.perturb_boundaries),
+# each compared with "oracle" (k = 0); a perturbation is tolerated when gaze - X's interval lies above DOSE_MARGIN
+PERTURBATIONS = {**{f"oracle {k:+d}": {"shift": k} for k in (-20, -10, -5, -2, 2, 5, 10, 20)},
+                 "oracle missing": {"count": -1}, "oracle extra": {"count": 1}}
+DOSE_MARGIN = -0.10
 
 
 @dataclass(frozen=True)

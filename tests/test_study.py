@@ -87,3 +87,27 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
                             capture_output=True, text=True, check=False)
     assert result.returncode == 2 and "broken.csv: expected the columns" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_dose_response_segmentations_are_the_true_boundaries_moved_in_the_training_and_test_sets(
+        dataset, test_set, tmp_path):
+    import h5py
+
+    from gazegoal.goals import boundaries_from_subtask
+    from gazegoal.training.config import TrainConfig
+    from gazegoal.training.data import ensure_segmentation, ensure_test_dataset, write_perturbed_oracle
+
+    data, test = tmp_path / "opencap.hdf5", tmp_path / "opencap-test.hdf5"
+    data.write_bytes(dataset[0].read_bytes())
+    test.write_bytes(test_set.read_bytes())
+    params = write_perturbed_oracle(data, shift=5)
+    assert ensure_segmentation(data) == params, "bc.py trains on the perturbed boundaries it finds"
+    ensure_test_dataset(TrainConfig(dataset=str(data), test_dataset=str(test), goal_source="demo"), params)
+    for path in (data, test):
+        with h5py.File(path) as f:
+            for name, group in f["data"].items():
+                truth = boundaries_from_subtask(group["subtask"][()])
+                assert len(truth) > 2, "a demo with a boundary to move"
+                stored = group["subtask_boundaries"]
+                assert stored.attrs["status"] == "ok"
+                assert stored[()].tolist() == [0, *(truth[1:-1] + 5).tolist(), truth[-1]], (path.name, name)

@@ -3,14 +3,18 @@ on one dataset.
 
     python train/compare.py                          # OpenCap: all settings, fixed horizons 5/10/20, 3 seeds
     python train/compare.py --task MoveFlask --settings gaze,gaze-w5,oracle,fixedH10,none
+    python train/compare.py --settings dose           # the dose-response: oracle boundaries moved k steps, one missing or extra
     python train/compare.py --help                   # every flag: the study's own and bc.py's
 
 Writes ``results.csv``, ``results.md`` and ``results.png`` (success with 95 % Wilson intervals)
 into ``--out``. Every bc.py flag is accepted and applies to every run (with the study's defaults
 below); a setting fixes only the goal scheme (and horizon) and, for the segmenter variants, the
 dataset: ``gaze-norefine`` (no refinement across demos: does the segmenter's consistency matter
-downstream?) and ``gaze-w5`` (a 5-step median window, which MoveFlask's short saccades need) train
-on a copy of the dataset segmented their way. Runs already finished (their evaluation's
+downstream?), ``gaze-w5`` (a 5-step median window, which MoveFlask's short saccades need) and the
+dose-response's ``oracle +k`` / ``oracle missing`` / ``oracle extra`` (the true boundaries moved k
+steps or one dropped or added: how much segmentation error a policy tolerates) train on a copy of
+the dataset segmented their way. ``--results docs/results`` also writes every evaluated episode
+as the study's rows, which ``train/report.py`` turns into the results page. Runs already finished (their evaluation's
 ``metrics.json`` exists) are not redone, so an interrupted comparison resumes. The runs and
 segmented copies live in ``--runs`` (default: ``--out``); a policy evaluated another way (goal
 source, episodes; with ``--select nll`` also ``--goal-slack``) is not trained again, so the same
@@ -43,13 +47,13 @@ from gazegoal.metrics import wilson
 from gazegoal.pipeline import segment_dataset
 from gazegoal.plots import result_bars
 from gazegoal.segment import SegmenterConfig
-from gazegoal.study import write_run
+from gazegoal.study import PERTURBATIONS, write_run
 from gazegoal.wrappers import DemoOrder
 from gazegoal.training import TrainConfig, run
 from gazegoal.training.config import add_fields, arg, build
 from gazegoal.training.cluster import connect, run_all
 from gazegoal.training.data import (demo_seeds, ensure_dataset, ensure_images, ensure_segmentation, ensure_test_dataset,
-                                    split)
+                                    split, write_perturbed_oracle)
 from gazegoal.training.rollouts import eval_env_kwargs
 from gazegoal.training.runs import evaluation_folder, run_folder
 
@@ -58,7 +62,8 @@ from gazegoal.training.runs import evaluation_folder, run_folder
 class StudyConfig:
     """The grid around the runs: which settings, how many training seeds, where results go."""
 
-    settings: str = arg("all", "comma-separated names from SETTINGS (spaces and '=' dropped: fixedH10), or all")
+    settings: str = arg("all", "comma-separated names from SETTINGS (spaces and '=' dropped: fixedH10, oracle+5), or a "
+                               "group: all (every setting but the dose-response's), dose (oracle and its perturbations)")
     seeds: int = arg(3, "training seeds per setting (0, 1, ...)")
     out: str = arg("", "folder of the results files; default runs/compare-<task>")
     runs: str = arg("", "folder of the bc.py runs and segmented copies; default --out")
@@ -89,6 +94,10 @@ SEGMENTER_VARIANTS = {  # setting -> SegmenterConfig fields that differ from bc.
     "gaze-norefine": {"refine": False},
     "gaze-w5": {"window": 5},
 }
+# the dose-response settings (gazegoal.study.PERTURBATIONS) train on the true boundaries perturbed, as a segmentation
+SETTINGS |= {name: {"goals": "gaze"} for name in PERTURBATIONS}
+GROUPS = {"all": [n for n in SETTINGS if n not in PERTURBATIONS], "dose": ["oracle", *PERTURBATIONS]}
+COPIED = {**SEGMENTER_VARIANTS, **PERTURBATIONS}  # settings that train on a copy of the dataset
 
 
 def key(name: str) -> str:
@@ -104,9 +113,9 @@ def parse_args(argv: list[str] | None = None) -> tuple[StudyConfig, TrainConfig]
     # --ray is the study's (a run is one task), not its runs' (which would evaluate in chunks)
     study, base = build(StudyConfig, values, parser), build(TrainConfig, {**values, "ray": ""}, parser)
     known = [key(name) for name in SETTINGS]
-    unknown = set(study.settings.split(",")) - set(known) - {"all"}
+    unknown = set(study.settings.split(",")) - set(known) - set(GROUPS)
     if unknown:
-        parser.error(f"--settings: expected names from {', '.join(known)} or all, got {sorted(unknown)}")
+        parser.error(f"--settings: expected names from {', '.join(known)} or {' or '.join(GROUPS)}, got {sorted(unknown)}")
     if study.seeds < 1:
         parser.error(f"--seeds: expected an integer >= 1, got {study.seeds}")
     if base.eval_episodes < 1:
@@ -117,13 +126,16 @@ def parse_args(argv: list[str] | None = None) -> tuple[StudyConfig, TrainConfig]
 
 
 def segmented_copy(dataset: Path, copy: Path, setting: str, segmentation: dict) -> None:
-    """``copy``: the dataset segmented as ``setting`` asks of its own ``segmentation`` (demos and
-    train/valid split unchanged); bc.py keeps a segmentation it finds."""
+    """``copy``: the dataset segmented as ``setting`` asks: its own ``segmentation`` varied, or the
+    true boundaries perturbed (demos and train/valid split unchanged); bc.py keeps a segmentation it finds."""
     if not copy.exists():
         partial = copy.with_suffix(".partial")
         shutil.copy(dataset, partial)
-        config = SegmenterConfig.from_dict({**segmentation, **SEGMENTER_VARIANTS[setting]})
-        print(segment_dataset(partial, config, write=True).summary())
+        if setting in PERTURBATIONS:
+            write_perturbed_oracle(partial, **PERTURBATIONS[setting])
+        else:
+            config = SegmenterConfig.from_dict({**segmentation, **SEGMENTER_VARIANTS[setting]})
+            print(segment_dataset(partial, config, write=True).summary())
         partial.rename(copy)  # an interrupted segmentation leaves no half-written copy behind
 
 
@@ -131,11 +143,11 @@ def main(argv: list[str] | None = None) -> int:
     study, base = parse_args(argv)
     logs.configure(base.verbose)
     out, runs = Path(study.out), Path(study.runs)
-    chosen = [n for n in SETTINGS if study.settings == "all" or key(n) in study.settings.split(",")]
-    data_of = {n: runs / f"dataset-{n.removeprefix('gaze-')}.hdf5" if n in SEGMENTER_VARIANTS else Path(base.dataset)
-               for n in chosen}
-    test_of = {n: runs / f"testset-{n.removeprefix('gaze-')}.hdf5" if n in SEGMENTER_VARIANTS else Path(base.test_dataset)
-               for n in chosen}
+    asked = study.settings.split(",")
+    chosen = [n for n in SETTINGS if key(n) in asked or any(n in GROUPS.get(group, ()) for group in asked)]
+    copy = lambda kind, n: runs / f"{kind}-{key(n).removeprefix('gaze-')}.hdf5"  # noqa: E731
+    data_of = {n: copy("dataset", n) if n in COPIED else Path(base.dataset) for n in chosen}
+    test_of = {n: copy("testset", n) if n in COPIED else Path(base.test_dataset) for n in chosen}
     try:
         # every run's configuration is checked, and the cluster joined, before any work
         grid = [(name, replace(base, **SETTINGS[name], seed=seed, dataset=str(data_of[name]),
@@ -152,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
         # the test set too, when the evaluation runs on one (every setting is evaluated on its demos)
         test = ensure_test_dataset(replace(base, seed=0), segmentation) if base.uses_test_set else None
         for name in chosen:  # each file made whole here: runs that read one at once never write into it
-            if name in SEGMENTER_VARIANTS:
+            if name in COPIED:
                 segmented_copy(dataset, data_of[name], name, segmentation)
                 if test:
                     segmented_copy(test, test_of[name], name, segmentation)

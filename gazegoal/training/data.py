@@ -12,12 +12,12 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from gazegoal.dataset import DatasetError, demo_keys, open_dataset, split_demos
+from gazegoal.dataset import DatasetError, demo_keys, open_dataset, split_demos, write_boundaries
 from gazegoal.episodes import attach_goal_images, load_episodes
-from gazegoal.goals import goal_indices
+from gazegoal.goals import boundaries_from_subtask, goal_indices, perturb_boundaries
 from gazegoal.operators import preset_mismatch
 from gazegoal.pipeline import segment_dataset
-from gazegoal.segment import SegmenterConfig
+from gazegoal.segment import Segmentation, SegmenterConfig
 
 from .config import TEST_SEED, TrainConfig, default_dataset, default_test_dataset
 
@@ -77,6 +77,18 @@ def ensure_segmentation(path: Path) -> dict:
     return config.to_dict()
 
 
+def write_perturbed_oracle(path: Path, shift: int = 0, count: int = 0) -> dict:
+    """Store every demo's true sub-task boundaries, perturbed (:func:`~gazegoal.goals.perturb_boundaries`),
+    as its segmentation: the dose-response study's segmentations of known error, which gaze goals
+    then train on. Returns the parameters stored with them (and naming the runs)."""
+    params = {"oracle": {"shift": shift, "count": count}}
+    with open_dataset(path) as f:
+        truth = {k: boundaries_from_subtask(np.asarray(f["data"][k]["subtask"])) for k in demo_keys(f)}
+    write_boundaries(path, {k: Segmentation(perturb_boundaries(b, shift, count), np.nan, np.nan)
+                            for k, b in truth.items()}, params)
+    return params
+
+
 def demo_names(path: Path) -> list[str]:
     with open_dataset(path) as f:
         return demo_keys(f)
@@ -104,7 +116,10 @@ def ensure_test_dataset(config: TrainConfig, segmentation: dict) -> Path:
         raise DatasetError(f"--test-dataset {path} shares demo seeds with --dataset {config.dataset} (seed "
                            f"{min(shared)}, {len(shared)} in all): a test set must start from placements training never saw")
     if any(params != segmentation for params in segmentation_params(path)):
-        print(segment_dataset(path, SegmenterConfig.from_dict(segmentation), write=True).summary())
+        if "oracle" in segmentation:  # a dose-response run's: the test demos' own true boundaries, perturbed alike
+            write_perturbed_oracle(path, **segmentation["oracle"])
+        else:
+            print(segment_dataset(path, SegmenterConfig.from_dict(segmentation), write=True).summary())
     return path
 
 
