@@ -117,3 +117,22 @@ def paired_differences(rows: list[dict], path=None):
     ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def dose_response(points: list[dict], path=None):
+    """Success against the shift of the true boundaries (``points``: label, shift or None, mean,
+    low, high of X - oracle); unshifted perturbations (a boundary missing or extra) to the right."""
+    shifted = sorted((p for p in points if p["shift"] is not None), key=lambda p: p["shift"])
+    other = [p for p in points if p["shift"] is None]
+    fig, ax = plt.subplots(figsize=(6.5, 3.2))
+    xs = [p["shift"] for p in shifted] + [30 + 8 * i for i in range(len(other))]
+    ordered = shifted + other
+    means = np.array([p["mean"] for p in ordered])
+    err = [means - [p["low"] for p in ordered], [p["high"] for p in ordered] - means]
+    ax.errorbar(xs, means, yerr=err, fmt="o-" if not other else "o", capsize=3, color="tab:blue")
+    ax.axhline(0, color="grey", lw=0.8)
+    ax.set_xticks(xs, [f"{p['shift']:+d}" if p["shift"] is not None else p["label"] for p in ordered], fontsize=8)
+    ax.set_xlabel("boundaries moved by k steps (later when > 0)")
+    ax.set_ylabel("success, X - oracle (95 % CI)")
+    fig.tight_layout()
+    return _save(fig, path)

@@ -68,7 +68,8 @@ def test_settings_are_paired_by_seed_and_initial_state_and_a_mismatch_is_refused
 def test_report_regenerates_the_page_from_the_files(tmp_path):
     rng = np.random.default_rng(2)
     for seed in range(3):
-        for setting, rate in (("gaze", 0.9), ("none", 0.1), ("fixed H=10", 0.5), ("fixed H=20", 0.3)):
+        for setting, rate in (("gaze", 0.9), ("none", 0.1), ("fixed H=10", 0.5), ("fixed H=20", 0.3), ("oracle", 0.9),
+                              ("oracle +5", 0.9), ("oracle +20", 0.2)):
             simulated_run(tmp_path, setting, seed, rate, rng)
     result = subprocess.run([sys.executable, str(ROOT / "train" / "report.py"), "--results", str(tmp_path),
                              "--resamples", "500"], capture_output=True, text=True, check=False)
@@ -79,7 +80,10 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
     assert "fixed H=10" in h1 and "supported" in h1, "the best fixed horizon by selection, not by test success"
     h2 = next(line for line in page.splitlines() if line.startswith("| H2 |"))
     assert "| 3 |" in h2 and h2.endswith("| supported |")
-    assert "| H3 | oracle | 0 |" in page and "not run" in page
+    assert "| H5 | final | 0 |" in page and "not run" in page
+    dose = {line.split(" | ")[0][2:]: line for line in page.splitlines() if line.startswith("| +")}
+    assert sorted(dose) == ["+20", "+5"] and dose["+20"].endswith("| no |"), "a 20-step error is not tolerated"
+    assert (tmp_path / "opencap-demo-dose.png").stat().st_size
     assert (tmp_path / "differences.png").stat().st_size and (tmp_path / "opencap-demo.png").stat().st_size
 
     (tmp_path / "OpenCap" / "broken.csv").write_text("task,setting\nOpenCap,gaze\n")

@@ -20,8 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from gazegoal.metrics import wilson
-from gazegoal.plots import paired_differences, result_bars
-from gazegoal.study import HYPOTHESES, RESAMPLES, best_fixed, bootstrap, load_episodes, load_runs, paired, verdict
+from gazegoal.plots import dose_response, paired_differences, result_bars
+from gazegoal.study import (DOSE_MARGIN, HYPOTHESES, PERTURBATIONS, RESAMPLES, best_fixed, bootstrap, load_episodes,
+                            load_runs, paired, verdict)
 from gazegoal.training.config import arg, parse_config
 
 
@@ -48,6 +49,27 @@ def setting_table(rows: list[dict], task: str, source: str) -> tuple[list[str], 
         summary.append({"setting": setting, "success": wins, "episodes": len(mine), "low": low, "high": high,
                         "subtasks_done": done})
     return lines, summary
+
+
+def dose_table(rows: list[dict], task: str, source: str, resamples: int, folder: Path) -> list[str]:
+    """The dose-response (D): each perturbation of the true boundaries against the oracle, paired,
+    and its chart; nothing when none has run."""
+    points = []
+    for setting, perturbation in PERTURBATIONS.items():
+        diffs = paired(rows, task, source, setting, "oracle")
+        if diffs:
+            mean, low, high = bootstrap(diffs, resamples)
+            points.append({"label": setting.removeprefix("oracle "), "shift": perturbation.get("shift"), "seeds": len(diffs),
+                           "mean": mean, "low": low, "high": high})
+    if not points:
+        return []
+    chart = f"{task.lower()}-{source}-dose.png"
+    dose_response(points, folder / chart)
+    return ["| D: perturbation | seeds paired | X - oracle | 95 % CI | tolerated (above " f"{DOSE_MARGIN:+.2f}) |",
+            "|---|---|---|---|---|",
+            *[f"| {p['label']} | {p['seeds']} | {p['mean']:+.2f} | {p['low']:+.2f} to {p['high']:+.2f} | "
+              f"{'yes' if verdict(p['low'], p['high'], DOSE_MARGIN) == 'supported' else 'no'} |" for p in points],
+            "", f"![{task} {source} dose-response]({chart})", ""]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -91,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
                              f"{h.margin:+.2f} | {ruling} |")
                 differences.append({"label": f"{task} {source} {h.name}: gaze - {against}", "mean": mean, "low": low,
                                     "high": high, "margin": h.margin})
-            lines.append("")
+            lines += ["", *dose_table(rows, task, source, config.resamples, page.parent)]
     if differences:
         paired_differences(differences, page.parent / "differences.png")
         lines[5:5] = ["![paired differences](differences.png)", ""]
