@@ -10,12 +10,14 @@ Stages, each skipped when its output exists and matches its parameters:
 3. split demos into train/valid (robomimic's ``mask/train`` and ``mask/valid``) and relabel every
    step with its goal under the chosen scheme;
 4. train an SB3 ``MultiInputPolicy`` over the wrapper's Dict observation (inputs standardised
-   with the training demos' statistics) by maximum likelihood of the expert's actions, keeping
-   the epoch with the best validation loss; with ``--chunk K`` it predicts the next K actions
-   (ACT's action chunks), and the rollout averages the K predictions made for each step (ACT's
-   temporal ensembling);
+   with the training demos' statistics) by maximum likelihood of the expert's actions; with
+   ``--chunk K`` it predicts the next K actions (ACT's action chunks), and the rollout averages
+   the K predictions made for each step (ACT's temporal ensembling); ``--ema`` keeps a moving
+   average of the weights and ``--lr-schedule cosine`` decays the learning rate; the epoch kept
+   is the one whose rollouts from the validation demos' placements succeed most (``--select
+   rollouts``) or the one with the best validation loss (``--select nll``);
 5. evaluate by rollouts through ``gym.make("GazeGoal-<Task>")`` on initial states the policy never
-   saw (held-out demos for ``--goal-source demo``, with or without goals; fresh seeds for
+   saw (the test set's demos for ``--goal-source demo``, with or without goals; fresh seeds for
    ``learned``); optionally save GIFs of the first ``--videos`` episodes.
 
 A run folder ``OUT/<task>-<goals>-s<seed>-<hash>/`` is one trained policy (``policy.zip``,
