@@ -17,8 +17,9 @@ Stages, each skipped when its output exists and matches its parameters:
    is the one whose rollouts from the validation demos' placements succeed most (``--select
    rollouts``) or the one with the best validation loss (``--select nll``);
 5. evaluate by rollouts through ``gym.make("GazeGoal-<Task>")`` on initial states the policy never
-   saw (the test set's demos for ``--goal-source demo``, with or without goals; fresh seeds for
-   ``learned``); optionally save GIFs of the first ``--videos`` episodes.
+   saw (for ``--goal-source demo``, with or without goals, the test set's demos, or the
+   validation demos after ``--select nll``; fresh seeds for ``learned``); optionally save GIFs of
+   the first ``--videos`` episodes.
 
 A run folder ``OUT/<task>-<goals>-s<seed>-<hash>/`` is one trained policy (``policy.zip``,
 ``train_log.json``), its hash over the flags that shape training and a fingerprint of the demos.
