@@ -3,7 +3,7 @@ on one dataset.
 
     python train/compare.py                          # OpenCap: all settings, fixed horizons 5/10/20, 3 seeds
     python train/compare.py --task MoveFlask --settings gaze,gaze-w5,oracle,fixedH10,none
-    python train/compare.py --settings dose           # the dose-response: oracle boundaries moved k steps, one missing or extra
+    python train/compare.py --settings dose           # the dose-response: true boundaries moved, one missing or extra
     python train/compare.py --help                   # every flag: the study's own and bc.py's
 
 Writes ``results.csv``, ``results.md`` and ``results.png`` (success with 95 % Wilson intervals)
@@ -14,11 +14,11 @@ downstream?), ``gaze-w5`` (a 5-step median window, which MoveFlask's short sacca
 dose-response's ``oracle +k`` / ``oracle missing`` / ``oracle extra`` (the true boundaries moved k
 steps or one dropped or added: how much segmentation error a policy tolerates) train on a copy of
 the dataset segmented their way. ``--results docs/results`` also writes every evaluated episode
-as the study's rows, which ``train/report.py`` turns into the results page. Runs already finished (their evaluation's
-``metrics.json`` exists) are not redone, so an interrupted comparison resumes. The runs and
-segmented copies live in ``--runs`` (default: ``--out``); a policy evaluated another way (goal
-source, episodes; with ``--select nll`` also ``--goal-slack``) is not trained again, so the same
-policies can be compared under other evaluations::
+as the study's rows, which ``train/report.py`` turns into the results page. Runs already finished
+(their evaluation's ``metrics.json`` exists) are not redone, so an interrupted comparison resumes.
+The runs and segmented copies live in ``--runs`` (default: ``--out``); a policy evaluated another
+way (goal source, episodes; with ``--select nll`` also ``--goal-slack``) is not trained again, so
+the same policies can be compared under other evaluations::
 
     python train/compare.py --goal-source learned --runs runs/compare-opencap --out runs/compare-opencap-learned
 
@@ -172,8 +172,14 @@ def main(argv: list[str] | None = None) -> int:
             for made in (data_of[name], test_of[name]) if test else (data_of[name],):
                 if base.goal_images != "none":
                     ensure_images(made, base.image_size)
-        configs = [config for _, config in grid]
-        results = run_all(configs, study.ray) if study.ray else [run(config) for config in configs]
+        if study.ray:
+            results = run_all([config for _, config in grid], study.ray)
+        else:
+            results = []
+            for name, config in grid:  # each run's rows are written as it finishes: an interruption keeps them
+                results.append(run(config))
+                if study.results:
+                    export_episodes(Path(study.results), name, config, results[-1])
     except (DatasetError, FloatingPointError, ValueError) as exc:
         if base.debug:
             raise
@@ -189,9 +195,10 @@ def main(argv: list[str] | None = None) -> int:
             for (name, config), metrics in zip(grid, results)]
     write_results(rows, out, study, base)
     if study.results:
-        for (name, config), metrics in zip(grid, results):
-            export_episodes(Path(study.results), name, config, metrics)
-        print(f"episodes of {len(grid)} runs in {study.results}/{base.task}/")
+        if study.ray:
+            for (name, config), metrics in zip(grid, results):
+                export_episodes(Path(study.results), name, config, metrics)
+        print(f"the episodes of {len(grid)} runs are in {study.results}/{base.task}/")
     return 0
 
 
