@@ -1,6 +1,6 @@
-"""The downstream study's results and their analysis (docs/hypotheses.md): every evaluated episode
-as one row of a per-run CSV, paired differences between goal settings with a two-level bootstrap
-over training seeds and initial states, and the verdict each hypothesis gets from its interval.
+"""The downstream study (docs/hypotheses.md): its settings and hypotheses, every evaluated episode
+as one row of a per-run CSV, paired differences between settings with a two-level bootstrap over
+training seeds and initial states, and the verdict each hypothesis gets from its interval.
 
 Files, under one results folder (``docs/results/`` for the study)::
 
@@ -31,12 +31,35 @@ EPISODE_FIELDS = ("task", "setting", "goal_source", "seed", "episode", "initial_
                   "steps")
 RUN_FIELDS = ("task", "setting", "goal_source", "seed", "run", "kept_epoch", "select_success", "select_progress")
 RESAMPLES = 10_000
+# the study's settings: what each fixes in its runs (TrainConfig fields), in the order pages list them
+SETTINGS = {
+    "gaze": {"goals": "gaze"},
+    "gaze-norefine": {"goals": "gaze"},
+    "gaze-w5": {"goals": "gaze"},
+    "oracle": {"goals": "oracle"},
+    "fixed H=5": {"goals": "fixed", "horizon": 5},
+    "fixed H=10": {"goals": "fixed", "horizon": 10},
+    "fixed H=20": {"goals": "fixed", "horizon": 20},
+    "final": {"goals": "final"},
+    "none": {"goals": "none"},
+}
 FIXED = ("fixed H=5", "fixed H=10", "fixed H=20")  # H1's candidates: the best on the validation split
-# D, the dose-response: settings trained on the true boundaries perturbed (gazegoal.goals.perturb_boundaries),
-# each compared with "oracle" (k = 0); a perturbation is tolerated when gaze - X's interval lies above DOSE_MARGIN
+# settings that train gaze goals on a copy of the dataset segmented their way: a segmenter variant
+# (SegmenterConfig fields that differ from bc.py's position-only default) ...
+SEGMENTER_VARIANTS = {"gaze-norefine": {"refine": False}, "gaze-w5": {"window": 5}}
+# ... or, for D, the dose-response, the true boundaries perturbed (gazegoal.goals.perturb_boundaries),
+# each compared with "oracle" (k = 0); a perturbation is tolerated when X - oracle's interval lies above DOSE_MARGIN
 PERTURBATIONS = {**{f"oracle {k:+d}": {"shift": k} for k in (-20, -10, -5, -2, 2, 5, 10, 20)},
                  "oracle missing": {"count": -1}, "oracle extra": {"count": 1}}
 DOSE_MARGIN = -0.10
+SETTINGS |= {name: {"goals": "gaze"} for name in PERTURBATIONS}
+COPIED = {**SEGMENTER_VARIANTS, **PERTURBATIONS}
+GROUPS = {"all": [n for n in SETTINGS if n not in PERTURBATIONS], "dose": ["oracle", *PERTURBATIONS]}
+
+
+def key(setting: str) -> str:
+    """A setting's name in flags and file names: spaces and '=' dropped (fixedH10, oracle+5)."""
+    return setting.replace(" ", "").replace("=", "")
 
 
 @dataclass(frozen=True)
@@ -59,7 +82,7 @@ HYPOTHESES = (
 
 
 def episode_file(results: Path, task: str, setting: str, goal_source: str, seed: int) -> Path:
-    return Path(results) / task / f"{setting.replace(' ', '').replace('=', '')}-{goal_source}-s{seed}.csv"
+    return Path(results) / task / f"{key(setting)}-{goal_source}-s{seed}.csv"
 
 
 def _write_csv(path: Path, fields: tuple[str, ...], rows: list[dict]) -> None:

@@ -47,7 +47,7 @@ from gazegoal.metrics import wilson
 from gazegoal.pipeline import segment_dataset
 from gazegoal.plots import result_bars
 from gazegoal.segment import SegmenterConfig
-from gazegoal.study import PERTURBATIONS, write_run
+from gazegoal.study import COPIED, GROUPS, PERTURBATIONS, SEGMENTER_VARIANTS, SETTINGS, key, write_run
 from gazegoal.wrappers import DemoOrder
 from gazegoal.training import TrainConfig, run
 from gazegoal.training.config import add_fields, arg, build
@@ -78,31 +78,6 @@ class StudyConfig:
 STUDY_DEFAULTS = {"demos": 200, "epochs": 100, "eval_episodes": 20, "goal_source": "demo"}
 # what a setting and a seed fix in each run (and --ray, which is the study's: a run is one task)
 PER_RUN = ("goals", "horizon", "seed", "out", "ray")
-
-SETTINGS = {  # name -> TrainConfig fields
-    "gaze": {"goals": "gaze"},
-    "gaze-norefine": {"goals": "gaze"},
-    "gaze-w5": {"goals": "gaze"},
-    "oracle": {"goals": "oracle"},
-    "fixed H=5": {"goals": "fixed", "horizon": 5},
-    "fixed H=10": {"goals": "fixed", "horizon": 10},
-    "fixed H=20": {"goals": "fixed", "horizon": 20},
-    "final": {"goals": "final"},
-    "none": {"goals": "none"},
-}
-SEGMENTER_VARIANTS = {  # setting -> SegmenterConfig fields that differ from bc.py's position-only default
-    "gaze-norefine": {"refine": False},
-    "gaze-w5": {"window": 5},
-}
-# the dose-response settings (gazegoal.study.PERTURBATIONS) train on the true boundaries perturbed, as a segmentation
-SETTINGS |= {name: {"goals": "gaze"} for name in PERTURBATIONS}
-GROUPS = {"all": [n for n in SETTINGS if n not in PERTURBATIONS], "dose": ["oracle", *PERTURBATIONS]}
-COPIED = {**SEGMENTER_VARIANTS, **PERTURBATIONS}  # settings that train on a copy of the dataset
-
-
-def key(name: str) -> str:
-    return name.replace(" ", "").replace("=", "")
-
 
 def parse_args(argv: list[str] | None = None) -> tuple[StudyConfig, TrainConfig]:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,

@@ -21,8 +21,8 @@ import numpy as np
 
 from gazegoal.metrics import wilson
 from gazegoal.plots import dose_response, paired_differences, result_bars
-from gazegoal.study import (DOSE_MARGIN, HYPOTHESES, PERTURBATIONS, RESAMPLES, best_fixed, bootstrap, load_episodes,
-                            load_runs, paired, verdict)
+from gazegoal.study import (DOSE_MARGIN, HYPOTHESES, PERTURBATIONS, RESAMPLES, SETTINGS, best_fixed, bootstrap,
+                            load_episodes, load_runs, paired, verdict)
 from gazegoal.training.config import arg, parse_config
 
 
@@ -38,7 +38,8 @@ class ReportConfig:
 def setting_table(rows: list[dict], task: str, source: str) -> tuple[list[str], list[dict]]:
     """Markdown rows and the bar chart's summary of each setting run on ``task`` with ``source``."""
     lines, summary = [], []
-    for setting in dict.fromkeys(r["setting"] for r in rows if (r["task"], r["goal_source"]) == (task, source)):
+    ran = {r["setting"] for r in rows if (r["task"], r["goal_source"]) == (task, source)}
+    for setting in sorted(ran, key=lambda name: (list(SETTINGS).index(name) if name in SETTINGS else len(SETTINGS), name)):
         mine = [r for r in rows if (r["task"], r["setting"], r["goal_source"]) == (task, setting, source)]
         seeds = sorted({r["seed"] for r in mine})
         wins = sum(r["success"] for r in mine)
@@ -116,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
             lines += ["", *dose_table(rows, task, source, config.resamples, page.parent)]
     if differences:
         paired_differences(differences, page.parent / "differences.png")
-        lines[5:5] = ["![paired differences](differences.png)", ""]
+        lines[4:4] = ["![paired differences](differences.png)", ""]
     page.write_text("\n".join(lines))
     print(f"{page}: {len(rows)} episodes, {len(differences)} paired comparisons")
     return 0
