@@ -377,8 +377,9 @@ def test_bc_trains_and_rolls_out_a_policy_of_action_chunks(data, tmp_path):
     assert metrics["episodes"] == 2 and metrics["mean_length"] == 12 and metrics["args"]["goal_noise"] == 0.5
 
 
-# bc.py's defaults before 2026-12-16 (the runs of docs/study.md): NLL selection, 200 epochs, single steps
-BEFORE = {"select": "nll", "epochs": 200, "chunk": 1, "goal_noise": 0.0}
+# bc.py's defaults before 2026-12-16 (the runs of docs/study.md): NLL selection, 200 epochs, single steps,
+# a constant learning rate, the raw weights
+BEFORE = {"select": "nll", "epochs": 200, "chunk": 1, "goal_noise": 0.0, "lr_schedule": "constant", "ema": 0.0}
 
 
 def test_flags_added_later_name_a_run_only_away_from_their_default():

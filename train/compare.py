@@ -73,9 +73,9 @@ class StudyConfig:
                            "the study, which train/report.py reads)")
 
 
-# bc.py's defaults that a study changes: more demos, shorter training, demo goals (which isolate the
-# goal scheme from the sub-goal predictor)
-STUDY_DEFAULTS = {"demos": 200, "epochs": 100, "eval_episodes": 20, "goal_source": "demo"}
+# bc.py's defaults that a study changes: demo goals, on the test set's 50 demos (which isolate the goal
+# scheme from the sub-goal predictor)
+STUDY_DEFAULTS = {"goal_source": "demo"}
 # what a setting and a seed fix in each run (and --ray, which is the study's: a run is one task)
 PER_RUN = ("goals", "horizon", "seed", "out", "ray")
 

@@ -8,7 +8,7 @@ have one home. Validation lives in ``__post_init__``: a configuration built in P
 
     >>> config = TrainConfig(goals="fixed", horizon=5, task="MoveFlask")
     >>> config.dataset
-    'data/moveflask-100.hdf5'
+    'data/moveflask-200.hdf5'
     >>> TrainConfig(chunk=0)
     Traceback (most recent call last):
     ...
@@ -65,7 +65,7 @@ class TrainConfig:
     horizon: int = arg(10, "sub-goal horizon of the fixed scheme, in steps")
     task: str = arg("OpenCap", f"task: {' | '.join(TASKS)}")
     dataset: str = arg("", "HDF5 dataset; default data/<task>-<demos>.hdf5 (collected when missing)")
-    demos: int = arg(100, "demos to collect when the dataset does not exist")
+    demos: int = arg(200, "demos to collect when the dataset does not exist")
     action_noise: float = arg(0.1, "DART noise of that collection (the labels stay the expert's)")
     goal_source: str = arg("learned", "where sub-goals come from at test time: demo (held-out demos) | "
                                       "learned (a predictor fitted on the training demos)")
@@ -78,8 +78,8 @@ class TrainConfig:
     select_episodes: int = arg(10, "selection rollouts per check, at most one per validation demo")
     batch_size: int = arg(256, "minibatch size")
     lr: float = arg(1e-3, "Adam learning rate")
-    lr_schedule: str = arg("constant", "learning rate over the epochs: constant | cosine (decayed to 0 at the last)")
-    ema: float = arg(0.0, "decay per minibatch of an exponential moving average of the weights, which is what is "
+    lr_schedule: str = arg("cosine", "learning rate over the epochs: cosine (decayed to 0 at the last) | constant")
+    ema: float = arg(0.999, "decay per minibatch of an exponential moving average of the weights, which is what is "
                           "validated, selected and kept (Diffusion Policy's); 0: the raw weights")
     chunk: int = arg(10, "actions predicted per step (ACT's action chunks); rollouts average their overlap; "
                                "1: a policy SB3 can fine-tune on the env as it is")
