@@ -269,6 +269,7 @@ def _record(out: Path, task: str, demos: int, seed: int, workers: int, image_siz
                     if attempt.success:
                         index = len(done)
                         write_demo(f, index, attempt.data, {"seed": attempt.seed, "model_file": attempt.model_file})
+                        f.flush()  # on disk as it finishes: a killed collection keeps it, a reader sees it
                         done.append(f"demo_{index}")
                         bar.update(1)
                     else:

@@ -366,7 +366,7 @@ def test_action_noise_executes_perturbed_commands_and_keeps_clean_labels(env):
 def test_ctrl_c_keeps_the_finished_demos_and_the_collection_resumes(tmp_path):
     """SIGINT once the first demo is on disk: one line, exit 130, and --resume finishes the file."""
     out = tmp_path / "interrupted.hdf5"
-    demos = 6  # two workers finish three short demos within a second of the first write: too close to interrupt
+    demos = 8  # two workers finish three short demos within a second of the first write: too close to interrupt
     argv = [sys.executable, "-m", "gazegoal.cli", "collect", "--demos", str(demos), "--no-images", "--seed", "1",
             "--workers", "2", "--out", str(out)]
     env = {**os.environ, "MUJOCO_GL": "egl"}
