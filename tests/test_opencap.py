@@ -4,6 +4,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import h5py
@@ -371,17 +372,18 @@ def test_ctrl_c_keeps_the_finished_demos_and_the_collection_resumes(tmp_path):
             "--workers", "2", "--out", str(out)]
     env = {**os.environ, "MUJOCO_GL": "egl"}
     proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, env=env)
+    # the progress bar counts a demo once it is written and flushed (reading the file while it is
+    # being written fails more often than not)
+    stderr: list[str] = []
+    reader = threading.Thread(target=lambda: stderr.extend(iter(lambda: proc.stderr.read(1), "")), daemon=True)
+    reader.start()
     deadline = time.time() + 120
-    while time.time() < deadline and proc.poll() is None:
-        try:
-            with h5py.File(out, "r", locking=False) as f:
-                if demo_keys(f):
-                    break
-        except (OSError, KeyError):
-            pass
-        time.sleep(0.2)
+    while time.time() < deadline and proc.poll() is None and f"| 1/{demos} [" not in "".join(stderr):
+        time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
-    err = proc.communicate(timeout=60)[1]
+    proc.wait(timeout=60)
+    reader.join(timeout=10)
+    err = "".join(stderr)
     assert proc.returncode == 130, err[-2000:]
     assert err.strip().splitlines()[-1] == ("gazegoal collect: interrupted; finished work is kept "
                                             "(--resume continues the collection)")
