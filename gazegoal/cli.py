@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
 from dataclasses import fields
 from pathlib import Path
@@ -13,6 +11,7 @@ from . import logs
 from .experiments import (ABLATIONS, POSITION_ONLY, SWEEP_THETA_POS, SWEEP_WINDOWS, ablate, format_table, sweep,
                           write_rows)
 from .features import DEFAULT_ENCODER, DEFAULT_PRETRAINED, ENCODERS
+from .files import write_csv, write_json
 from .metrics import TOLERANCE
 from .segment import BLINKS, SegmenterConfig
 
@@ -69,9 +68,7 @@ def _segment(args) -> int:
                              write=True, strict=args.strict)
     print(report.summary())
     if args.json:
-        partial = Path(args.json).with_name(Path(args.json).name + ".partial")
-        partial.write_text(json.dumps(report.to_json(), indent=2))
-        os.replace(partial, args.json)
+        write_json(Path(args.json), report.to_json(), indent=2)
     return 0
 
 
@@ -101,7 +98,6 @@ def _ablate(args) -> int:
 
 
 def _sweep(args) -> int:
-    import csv
     from .plots import heatmaps
 
     out = Path(args.out)
@@ -112,13 +108,10 @@ def _sweep(args) -> int:
         result = sweep(path, config, args.windows, args.thetas, operator=args.operator, tolerance=args.tolerance)
         heatmaps(result.grids, result.windows, result.thetas, result.demos, name, out / f"sweep_{name}.png",
                  measure=result.measure)
-        with open(out / f"sweep_{name}.csv", "w", newline="") as fh:
-            writer = csv.writer(fh)
-            writer.writerow(["setting", "window", "theta_pos", result.measure, "demos"])
-            for setting, grid in result.grids.items():
-                for i, w in enumerate(result.windows):
-                    for j, theta in enumerate(result.thetas):
-                        writer.writerow([setting, w, theta, int(grid[i, j]), result.demos])
+        write_csv(out / f"sweep_{name}.csv", [
+            {"setting": setting, "window": w, "theta_pos": theta, result.measure: int(grid[i, j]), "demos": result.demos}
+            for setting, grid in result.grids.items()
+            for i, w in enumerate(result.windows) for j, theta in enumerate(result.thetas)])
         best = {k: int(g.max()) for k, g in result.grids.items()}
         print(f"{name}: {result.demos} demos; best {result.measure} {best}; wrote {out / f'sweep_{name}.png'} and .csv")
     return 0

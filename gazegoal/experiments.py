@@ -4,7 +4,6 @@ for accuracy against the true gaze transitions."""
 
 from __future__ import annotations
 
-import csv
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -12,6 +11,7 @@ import numpy as np
 
 from .dataset import dataset_task, load_demos
 from .features import DEFAULT_ENCODER
+from .files import write_csv
 from .metrics import TOLERANCE, accuracy, ground_truth, is_correct, minority
 from .operators import with_operator
 from .segment import GazeSegmenter, SegmenterConfig
@@ -176,11 +176,7 @@ def format_table(rows: list[Row]) -> str:
 
 
 def write_rows(rows: list[Row], path: Path) -> None:
-    with open(path, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(Row.__dataclass_fields__))
-        writer.writeheader()
-        for r in rows:
-            writer.writerow(r.__dict__)
+    write_csv(path, [r.__dict__ for r in rows], list(Row.__dataclass_fields__))
 
 
 @dataclass

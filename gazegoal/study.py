@@ -21,11 +21,12 @@ training seed, episode index and initial state (a mismatch is refused, not avera
 from __future__ import annotations
 
 import csv
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from gazegoal.files import write_csv
 
 EPISODE_FIELDS = ("task", "setting", "goal_source", "seed", "episode", "initial_state", "success", "subtasks_done",
                   "steps")
@@ -85,26 +86,15 @@ def episode_file(results: Path, task: str, setting: str, goal_source: str, seed:
     return Path(results) / task / f"{key(setting)}-{goal_source}-s{seed}.csv"
 
 
-def _write_csv(path: Path, fields: tuple[str, ...], rows: list[dict]) -> None:
-    """Written whole under a temporary name, then renamed: a reader never sees half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
-    with open(tmp, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(fields))
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, path)
-
-
 def write_run(results: Path, episodes: list[dict], run: dict) -> Path:
     """One run's episode rows into their own file, and its row into ``<task>/runs.csv`` (replacing
     an earlier row of the same task, setting, goal source and seed). Returns the episode file."""
     path = episode_file(results, run["task"], run["setting"], run["goal_source"], run["seed"])
-    _write_csv(path, EPISODE_FIELDS, episodes)
+    write_csv(path, episodes, EPISODE_FIELDS)
     index = path.parent / "runs.csv"
     same = lambda row: all(str(row[k]) == str(run[k]) for k in ("setting", "goal_source", "seed"))  # noqa: E731
     rows = [row for row in _read(index) if not same(row)] if index.exists() else []
-    _write_csv(index, RUN_FIELDS, rows + [run])
+    write_csv(index, rows + [run], RUN_FIELDS)
     return path
 
 

@@ -42,6 +42,7 @@ import numpy as np
 
 from gazegoal import logs
 from gazegoal.dataset import DatasetError
+from gazegoal.files import write_csv
 from gazegoal.envs.recorder import check_local_workers
 from gazegoal.metrics import wilson
 from gazegoal.pipeline import segment_dataset
@@ -202,10 +203,7 @@ def export_episodes(results: Path, setting: str, config: TrainConfig, metrics: d
 
 
 def write_results(rows: list[dict], out: Path, study: StudyConfig, base: TrainConfig) -> None:
-    with open(out / "results.csv", "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(out / "results.csv", rows)
     summary = []
     for setting in dict.fromkeys(r["setting"] for r in rows):
         group = [r for r in rows if r["setting"] == setting]

@@ -31,6 +31,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from gazegoal.files import write_json
 from gazegoal.training import TrainConfig
 from gazegoal.training.actor import Actor
 from gazegoal.training.data import split
@@ -100,7 +101,7 @@ def main():
                for o in outcomes}
     summary = {o: {"episodes": n, "median_left_close_offset_cm": round(float(np.median(offsets[o])), 1) if offsets[o] else None}
                for o, n in outcomes.most_common()}
-    (evaluation / "failures.json").write_text(json.dumps({"summary": summary, "episodes": rows}, indent=1))
+    write_json(evaluation / "failures.json", {"summary": summary, "episodes": rows})
     for outcome, entry in summary.items():
         print(f"{outcome:>14}: {entry['episodes']:3d}  left hand closed {entry['median_left_close_offset_cm']} cm "
               f"from the cap (median)")

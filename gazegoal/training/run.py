@@ -23,6 +23,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from gazegoal.files import write_atomic, write_csv, write_json
 from gazegoal.metrics import wilson
 
 from .actor import Actor
@@ -30,7 +31,7 @@ from .config import TrainConfig
 from .data import demo_names, ensure_dataset, ensure_images, ensure_segmentation, ensure_test_dataset, relabel, split
 from .policy import fit, load_policy, make_policy
 from .rollouts import eval_env_kwargs, evaluate, save_videos
-from .runs import data_digest, evaluation_folder, machine, run_folder, write_atomic, write_episodes, write_json
+from .runs import data_digest, evaluation_folder, machine, run_folder
 from .selection import RolloutSelection, selection_env_kwargs
 
 
@@ -124,7 +125,7 @@ def run(config: TrainConfig) -> dict | None:
         results = evaluate_all(config, act, env_kwargs, config.ray)
     else:
         results = evaluate(config.task, env_kwargs, act, config.eval_episodes, config.workers, config.seed)
-    write_atomic(evaluation / "episodes.csv", lambda tmp: write_episodes(tmp, results))
+    write_csv(evaluation / "episodes.csv", results)
     successes = sum(r["success"] for r in results)
     low, high = wilson(successes, len(results))
     metrics = {

@@ -9,10 +9,8 @@ only, so evaluating a policy another way does not train it again.
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
-import os
 import platform
 from dataclasses import asdict
 from importlib.metadata import version
@@ -91,26 +89,6 @@ def evaluation_folder(config: TrainConfig, run: Path, test: str | None = None) -
     """``test``: the fingerprint of the test set the evaluation runs on, if it runs on one."""
     params = evaluation_params(config) | ({"test": test} if test else {})
     return run / f"eval-{config.goal_source}-{digest(params)}"
-
-
-def write_atomic(path: Path, write) -> None:
-    """``write(tmp)`` then rename over ``path``: an interrupted run leaves no half-written file that
-    a resumed one would take for finished."""
-    tmp = path.with_name(path.name + ".partial")
-    write(tmp)
-    os.replace(tmp, path)
-
-
-def write_json(path: Path, value) -> None:
-    write_atomic(path, lambda tmp: tmp.write_text(json.dumps(value, indent=1)))
-
-
-def write_episodes(path: Path, results: list[dict]) -> None:
-    """One CSV row per evaluation episode (index, reset seed, success, sub-tasks, sub-goals, length)."""
-    with open(path, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(results[0]))
-        writer.writeheader()
-        writer.writerows(results)
 
 
 def machine() -> dict:
