@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gazegoal.files import write_atomic
 from gazegoal.metrics import wilson
 from gazegoal.plots import dose_response, paired_differences, result_bars
 from gazegoal.study import (DOSE_MARGIN, HYPOTHESES, PERTURBATIONS, RESAMPLES, SETTINGS, best_fixed, bootstrap,
@@ -118,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     if differences:
         paired_differences(differences, page.parent / "differences.png")
         lines[4:4] = ["![paired differences](differences.png)", ""]
-    page.write_text("\n".join(lines))
+    write_atomic(page, lambda tmp: tmp.write_text("\n".join(lines)))
     print(f"{page}: {len(rows)} episodes, {len(differences)} paired comparisons")
     return 0
 
