@@ -26,6 +26,11 @@ from gazegoal.study import (DOSE_MARGIN, HYPOTHESES, PERTURBATIONS, RESAMPLES, S
                             load_episodes, load_runs, paired, verdict)
 from gazegoal.training.config import arg, parse_config
 
+# docs/hypotheses.md, added 2026-12-16: the recipe was fixed on these placements
+LEARNED_CAVEAT = ("Fresh placements (seeds 10000 + 1000 s + episode); bc.py's recipe was chosen on OpenCap's gaze "
+                  "setting evaluated on these same placements, so its learned-goal rows are not a clean test "
+                  "([hypotheses.md](../hypotheses.md#design)); the demo-goal rows run on a test set no choice has seen.")
+
 
 @dataclass
 class ReportConfig:
@@ -98,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
             chart = f"{task.lower()}-{source}.png"
             result_bars(summary, page.parent / chart)
             lines += [f"## {task}, {source} goals", "",
+                      *([LEARNED_CAVEAT, ""] if source == "learned" else []),
                       "| setting | success | 95 % CI | seeds | per seed | sub-tasks done |", "|---|---|---|---|---|---|",
                       *table, "", f"![{task} {source}]({chart})", "",
                       "| hypothesis | X | seeds paired | gaze - X | 95 % CI | margin | verdict |", "|---|---|---|---|---|---|---|"]
