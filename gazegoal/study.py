@@ -32,6 +32,8 @@ EPISODE_FIELDS = ("task", "setting", "goal_source", "seed", "episode", "initial_
                   "steps")
 RUN_FIELDS = ("task", "setting", "goal_source", "seed", "run", "kept_epoch", "select_success", "select_progress")
 RESAMPLES = 10_000
+# the lines around the headline table that train/report.py writes into the project's README
+HEADLINE = ("<!-- headline: train/report.py writes the table below; do not edit by hand -->", "<!-- /headline -->")
 # the study's settings: what each fixes in its runs (TrainConfig fields), in the order pages list them
 SETTINGS = {
     "gaze": {"goals": "gaze"},

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gazegoal.study import bootstrap, load_episodes, paired, verdict, write_run
+from gazegoal.study import HEADLINE, bootstrap, load_episodes, paired, verdict, write_run
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -71,9 +71,14 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
         for setting, rate in (("gaze", 0.9), ("none", 0.1), ("fixed H=10", 0.5), ("fixed H=20", 0.3), ("oracle", 0.9),
                               ("oracle +5", 0.9), ("oracle +20", 0.2)):
             simulated_run(tmp_path, setting, seed, rate, rng)
-    result = subprocess.run([sys.executable, str(ROOT / "train" / "report.py"), "--results", str(tmp_path),
-                             "--resamples", "500"], capture_output=True, text=True, check=False)
+    readme = tmp_path / "project.md"
+    readme.write_text(f"# A project\n\n{HEADLINE[0]}\nan old table\n{HEADLINE[1]}\n\nThe rest.\n")
+    report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(tmp_path), "--readme", str(readme)]
+    result = subprocess.run([*report, "--resamples", "500"], capture_output=True, text=True, check=False)
     assert result.returncode == 0, result.stderr[-2000:]
+    project = readme.read_text()
+    assert "an old table" not in project and project.startswith("# A project") and project.endswith("The rest.\n")
+    assert "| OpenCap | demo | H2: gaze vs none | 0.9" in project and "| 3 | supported |" in project
     page = (tmp_path / "README.md").read_text()
     assert "| gaze | " in page and "| fixed H=10 | " in page
     h1 = next(line for line in page.splitlines() if line.startswith("| H1 |"))
@@ -86,9 +91,13 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
     assert (tmp_path / "opencap-demo-dose.png").stat().st_size
     assert (tmp_path / "differences.png").stat().st_size and (tmp_path / "opencap-demo.png").stat().st_size
 
+    readme.write_text("# A project without the headline's lines\n")
+    result = subprocess.run(report, capture_output=True, text=True, check=False)
+    assert result.returncode == 2 and f"--readme {readme}: expected one line" in result.stderr
+    assert readme.read_text() == "# A project without the headline's lines\n"
+
     (tmp_path / "OpenCap" / "broken.csv").write_text("task,setting\nOpenCap,gaze\n")
-    result = subprocess.run([sys.executable, str(ROOT / "train" / "report.py"), "--results", str(tmp_path)],
-                            capture_output=True, text=True, check=False)
+    result = subprocess.run(report, capture_output=True, text=True, check=False)
     assert result.returncode == 2 and "broken.csv: expected the columns" in result.stderr
     assert "Traceback" not in result.stderr
 

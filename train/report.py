@@ -1,14 +1,15 @@
 """The downstream study's results page, regenerated from its per-episode files.
 
-    python train/report.py                      # docs/results/<task>/*.csv -> docs/results/README.md and its charts
+    python train/report.py      # docs/results/<task>/*.csv -> docs/results/README.md, its charts, README.md's headline
 
 Reads every episode that ``train/compare.py --results docs/results`` wrote (one CSV per task,
 setting, goal source and training seed) and writes, per task and goal source, each setting's
 success (95 % Wilson interval, per training seed, sub-tasks done), then for each hypothesis of
 docs/hypotheses.md the paired difference gaze - X over the training seeds both settings have, its
 95 % interval from a two-level bootstrap (seeds, then initial states) and its verdict. A
-hypothesis whose settings have not both run is listed as not run. Nothing here trains or rolls
-out: the page is a function of the committed files.
+hypothesis whose settings have not both run is listed as not run. The paired comparisons that
+have run also replace the block between the HEADLINE lines of ``--readme`` (the project's README).
+Nothing here trains or rolls out: the pages are a function of the committed files.
 """
 
 from __future__ import annotations
@@ -22,14 +23,15 @@ import numpy as np
 from gazegoal.files import write_atomic
 from gazegoal.metrics import wilson
 from gazegoal.plots import dose_response, paired_differences, result_bars
-from gazegoal.study import (DOSE_MARGIN, HYPOTHESES, PERTURBATIONS, RESAMPLES, SETTINGS, best_fixed, bootstrap,
-                            load_episodes, load_runs, paired, verdict)
+from gazegoal.study import (DOSE_MARGIN, HEADLINE, HYPOTHESES, PERTURBATIONS, RESAMPLES, SETTINGS, best_fixed,
+                            bootstrap, load_episodes, load_runs, paired, verdict)
 from gazegoal.training.config import arg, parse_config
 
 # docs/hypotheses.md, added 2026-12-16: the recipe was fixed on these placements
 LEARNED_CAVEAT = ("Fresh placements (seeds 10000 + 1000 s + episode); bc.py's recipe was chosen on OpenCap's gaze "
                   "setting evaluated on these same placements, so its learned-goal rows are not a clean test "
                   "([hypotheses.md](../hypotheses.md#design)); the demo-goal rows run on a test set no choice has seen.")
+
 
 
 @dataclass
@@ -39,6 +41,8 @@ class ReportConfig:
     results: str = arg("docs/results", "folder of the per-episode CSVs (<task>/<setting>-<goal_source>-s<seed>.csv)")
     page: str = arg("", "the page written; default <results>/README.md, its charts beside it")
     resamples: int = arg(RESAMPLES, "bootstrap resamples per interval")
+    readme: str = arg("README.md", "a page whose block between the HEADLINE lines gets the table of paired "
+                                   "comparisons ('' for none)")
 
 
 def setting_table(rows: list[dict], task: str, source: str) -> tuple[list[str], list[dict]]:
@@ -79,6 +83,50 @@ def dose_table(rows: list[dict], task: str, source: str, resamples: int, folder:
             "", f"![{task} {source} dose-response]({chart})", ""]
 
 
+def success_rate(rows: list[dict], task: str, setting: str, source: str, seeds) -> float:
+    return float(np.mean([r["success"] for r in rows
+                          if (r["task"], r["setting"], r["goal_source"]) == (task, setting, source) and r["seed"] in seeds]))
+
+
+def comparisons(rows: list[dict], runs: list[dict], task: str, source: str, resamples: int) -> list[dict]:
+    """Each hypothesis that applies to ``task``: X, the seeds paired, the two settings' success over
+    them, gaze - X with its bootstrap interval and the verdict (``seeds`` 0 when not both have run)."""
+    out = []
+    for h in HYPOTHESES:
+        if h.tasks and task not in h.tasks:
+            continue
+        against = best_fixed(runs, task) if h.against == "best fixed" else h.against
+        diffs = paired(rows, task, source, "gaze", against) if against else {}
+        result = {"task": task, "source": source, "name": h.name, "against": against or h.against,
+                  "margin": h.margin, "seeds": len(diffs)}
+        if diffs:
+            mean, low, high = bootstrap(diffs, resamples)
+            result |= {"mean": mean, "low": low, "high": high, "verdict": verdict(low, high, h.margin),
+                       "gaze": success_rate(rows, task, "gaze", source, diffs),
+                       "x": success_rate(rows, task, against, source, diffs)}
+        out.append(result)
+    return out
+
+
+def headline(results: list[dict]) -> list[str]:
+    """The README's table: every paired comparison that has run."""
+    ran = [c for c in results if c["seeds"]]
+    return ["| task | goals | hypothesis | gaze | X | gaze - X (95 % CI) | seeds | verdict |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- |",
+            *[f"| {c['task']} | {c['source']} | {c['name']}: gaze vs {c['against']} | {c['gaze']:.2f} | {c['x']:.2f} | "
+              f"{c['mean']:+.2f} ({c['low']:+.2f} to {c['high']:+.2f}) | {c['seeds']} | {c['verdict']} |" for c in ran]]
+
+
+def replace_block(path: Path, block: list[str]) -> None:
+    """``block`` between ``path``'s HEADLINE markers (the rest of the file untouched)."""
+    text = path.read_text()
+    start, end = HEADLINE
+    if text.count(start) != 1 or text.count(end) != 1 or text.index(end) < text.index(start):
+        raise ValueError(f"--readme {path}: expected one line {start!r} and, after it, one {end!r}")
+    kept = text[:text.index(start) + len(start)], text[text.index(end):]
+    write_atomic(path, lambda tmp: tmp.write_text("\n".join([kept[0], *block, kept[1]])))
+
+
 def main(argv: list[str] | None = None) -> int:
     config = parse_config(ReportConfig, argv, description=__doc__)
     results = Path(config.results)
@@ -96,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     lines = ["# The downstream study's results", "",
              "Generated by `python train/report.py` from the per-episode files beside this page; do not edit by hand. "
              "Hypotheses, design and verdict rule: [hypotheses.md](../hypotheses.md).", ""]
-    differences = []
+    tested = []
     for task in dict.fromkeys(r["task"] for r in rows):
         for source in dict.fromkeys(r["goal_source"] for r in rows if r["task"] == task):
             table, summary = setting_table(rows, task, source)
@@ -107,26 +155,25 @@ def main(argv: list[str] | None = None) -> int:
                       "| setting | success | 95 % CI | seeds | per seed | sub-tasks done |", "|---|---|---|---|---|---|",
                       *table, "", f"![{task} {source}]({chart})", "",
                       "| hypothesis | X | seeds paired | gaze - X | 95 % CI | margin | verdict |", "|---|---|---|---|---|---|---|"]
-            for h in HYPOTHESES:
-                if h.tasks and task not in h.tasks:
-                    continue
-                against = best_fixed(runs, task) if h.against == "best fixed" else h.against
-                diffs = paired(rows, task, source, "gaze", against) if against else {}
-                if not diffs:
-                    lines.append(f"| {h.name} | {against or h.against} | 0 | | | {h.margin:+.2f} | not run |")
-                    continue
-                mean, low, high = bootstrap(diffs, config.resamples)
-                ruling = verdict(low, high, h.margin)
-                lines.append(f"| {h.name} | {against} | {len(diffs)} | {mean:+.2f} | {low:+.2f} to {high:+.2f} | "
-                             f"{h.margin:+.2f} | {ruling} |")
-                differences.append({"label": f"{task} {source} {h.name}: gaze - {against}", "mean": mean, "low": low,
-                                    "high": high, "margin": h.margin})
+            for c in comparisons(rows, runs, task, source, config.resamples):
+                lines.append(f"| {c['name']} | {c['against']} | {c['seeds']} | {c['mean']:+.2f} | {c['low']:+.2f} to "
+                             f"{c['high']:+.2f} | {c['margin']:+.2f} | {c['verdict']} |" if c["seeds"] else
+                             f"| {c['name']} | {c['against']} | 0 | | | {c['margin']:+.2f} | not run |")
+                tested += [c] if c["seeds"] else []
             lines += ["", *dose_table(rows, task, source, config.resamples, page.parent)]
-    if differences:
-        paired_differences(differences, page.parent / "differences.png")
+    if tested:
+        paired_differences([{"label": f"{c['task']} {c['source']} {c['name']}: gaze - {c['against']}", **c}
+                            for c in tested], page.parent / "differences.png")
         lines[4:4] = ["![paired differences](differences.png)", ""]
+    try:
+        if config.readme:
+            replace_block(Path(config.readme), headline(tested))
+    except (OSError, ValueError) as exc:
+        print(f"report.py: error: {exc}", file=sys.stderr)
+        return 2
     write_atomic(page, lambda tmp: tmp.write_text("\n".join(lines)))
-    print(f"{page}: {len(rows)} episodes, {len(differences)} paired comparisons")
+    print(f"{page}: {len(rows)} episodes, {len(tested)} paired comparisons" +
+          (f"; the headline in {config.readme}" if config.readme else ""))
     return 0
 
 
