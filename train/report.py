@@ -108,13 +108,12 @@ def comparisons(rows: list[dict], runs: list[dict], task: str, source: str, resa
     return out
 
 
-def headline(results: list[dict]) -> list[str]:
-    """The README's table: every paired comparison that has run."""
-    ran = [c for c in results if c["seeds"]]
+def headline(tested: list[dict]) -> list[str]:
+    """The README's table of the paired comparisons that have run."""
     return ["| task | goals | hypothesis | gaze | X | gaze - X (95 % CI) | seeds | verdict |",
             "| --- | --- | --- | --- | --- | --- | --- | --- |",
             *[f"| {c['task']} | {c['source']} | {c['name']}: gaze vs {c['against']} | {c['gaze']:.2f} | {c['x']:.2f} | "
-              f"{c['mean']:+.2f} ({c['low']:+.2f} to {c['high']:+.2f}) | {c['seeds']} | {c['verdict']} |" for c in ran]]
+              f"{c['mean']:+.2f} ({c['low']:+.2f} to {c['high']:+.2f}) | {c['seeds']} | {c['verdict']} |" for c in tested]]
 
 
 def replace_block(path: Path, block: list[str]) -> None:
