@@ -178,11 +178,12 @@ def verdict(low: float, high: float, margin: float) -> str:
 
 def best_fixed(runs: list[dict], task: str) -> str | None:
     """The fixed horizon whose selection rollouts (validation demos, never the test episodes)
-    succeeded most on average over its seeds; None when no fixed setting has run."""
+    succeeded most on average over its seeds; None until every one of them has run (H1 is against
+    the best of all three, never of those that happen to have run)."""
     scores = {}
     for setting in FIXED:
         chosen = [float(r["select_success"]) for r in runs
                   if r["task"] == task and r["setting"] == setting and r["select_success"] not in ("", None)]
         if chosen:
             scores[setting] = float(np.mean(chosen))
-    return max(scores, key=scores.get) if scores else None
+    return max(scores, key=scores.get) if len(scores) == len(FIXED) else None

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gazegoal.study import HEADLINE, bootstrap, load_episodes, paired, verdict, write_run
+from gazegoal.study import HEADLINE, best_fixed, bootstrap, load_episodes, paired, verdict, write_run
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -47,6 +47,17 @@ def test_verdicts_follow_the_interval_and_the_margin():
     assert verdict(-0.09, 0.02, -0.10) == "supported", "H3's margin is -0.10, not 0"
 
 
+def test_h1s_fixed_horizon_is_chosen_by_selection_once_all_three_have_run():
+    def run(setting, seed, score):
+        return {"task": "OpenCap", "setting": setting, "seed": seed, "select_success": score}
+
+    runs = [run("fixed H=5", 0, 0.9), run("fixed H=10", 0, 0.6), run("fixed H=10", 1, 0.8)]
+    assert best_fixed(runs, "OpenCap") is None, "H1 is against the best of H = 5, 10, 20, not of those run so far"
+    runs += [run("fixed H=20", 0, 0.95), run("fixed H=20", 1, 0.5)]
+    assert best_fixed(runs, "OpenCap") == "fixed H=5", "the highest mean selection success over seeds"
+    assert best_fixed(runs, "WrapCandy") is None
+
+
 def test_settings_are_paired_by_seed_and_initial_state_and_a_mismatch_is_refused(tmp_path):
     rng = np.random.default_rng(1)
     for seed in range(3):
@@ -68,8 +79,8 @@ def test_settings_are_paired_by_seed_and_initial_state_and_a_mismatch_is_refused
 def test_report_regenerates_the_page_from_the_files(tmp_path):
     rng = np.random.default_rng(2)
     for seed in range(3):
-        for setting, rate in (("gaze", 0.9), ("none", 0.1), ("fixed H=10", 0.5), ("fixed H=20", 0.3), ("oracle", 0.9),
-                              ("oracle +5", 0.9), ("oracle +20", 0.2)):
+        for setting, rate in (("gaze", 0.9), ("none", 0.1), ("fixed H=5", 0.4), ("fixed H=10", 0.5),
+                              ("fixed H=20", 0.3), ("oracle", 0.9), ("oracle +5", 0.9), ("oracle +20", 0.2)):
             simulated_run(tmp_path, setting, seed, rate, rng)
     readme = tmp_path / "project.md"
     readme.write_text(f"# A project\n\n{HEADLINE[0]}\nan old table\n{HEADLINE[1]}\n\nThe rest.\n")
