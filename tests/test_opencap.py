@@ -367,11 +367,14 @@ def test_action_noise_executes_perturbed_commands_and_keeps_clean_labels(env):
 def test_ctrl_c_keeps_the_finished_demos_and_the_collection_resumes(tmp_path):
     """SIGINT once the first demo is on disk: one line, exit 130, and --resume finishes the file."""
     out = tmp_path / "interrupted.hdf5"
-    demos = 8  # two workers finish three short demos within a second of the first write: too close to interrupt
+    demos = 8  # still collecting when the first is counted
     argv = [sys.executable, "-m", "gazegoal.cli", "collect", "--demos", str(demos), "--no-images", "--seed", "1",
             "--workers", "2", "--out", str(out)]
     env = {**os.environ, "MUJOCO_GL": "egl"}
-    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, env=env)
+    # a Ctrl-C at a terminal: SIGINT handled as Python does by default, also when these tests run as a
+    # background job (whose children a shell starts with SIGINT ignored, which Python then keeps)
+    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     # the progress bar counts a demo once it is written and flushed (reading the file while it is
     # being written fails more often than not)
     stderr: list[str] = []
