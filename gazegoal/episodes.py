@@ -20,15 +20,11 @@ from .dataset import DatasetError, demo_keys, open_dataset
 from .goals import GOAL_IMAGES, Episode, boundaries_from_subtask, check_scheme, goal_frames
 
 
-def load_episodes(path, space, scheme: str, task: str | None = None, names: list[str] | None = None):
-    """Demos of a gazegoal dataset as goal-source episodes: ``(episodes, skipped)``.
-
-    ``scheme`` decides the boundaries: ``gaze`` reads ``subtask_boundaries`` (demos whose
-    segmentation is invalid are skipped and counted), ``oracle`` derives them from ``subtask``.
-    """
-    check_scheme(scheme)
+def usable_demos(path, scheme: str, task: str | None = None, names: list[str] | None = None) -> tuple[list[str], int]:
+    """The demos a goal source on ``scheme`` starts its episodes from, in the file's order, and how
+    many it skips (with ``gaze``: those whose segmentation is invalid). Episode ``i`` with demo
+    goals starts from demo ``i % len(demos)`` of this list (:class:`~gazegoal.wrappers.DemoOrder`)."""
     path = Path(path)
-    episodes, skipped = [], 0
     with open_dataset(path) as f:
         keys = demo_keys(f)
         if not keys:
@@ -41,25 +37,38 @@ def load_episodes(path, space, scheme: str, task: str | None = None, names: list
             if unknown:
                 raise DatasetError(f"{path}: no demos named {unknown}")
             keys = [k for k in keys if k in names]
+        if scheme != "gaze":
+            return keys, 0
+        missing = [k for k in keys if "subtask_boundaries" not in f["data"][k]]
+        if missing:
+            raise DatasetError(f"{path}: data/{missing[0]} has no subtask_boundaries; "
+                               f"run `gazegoal segment {path}` first")
+        usable = [k for k in keys if f["data"][k]["subtask_boundaries"].attrs.get("status") == "ok"]
+    if not usable:
+        raise DatasetError(f"{path}: every demo's segmentation is invalid ({len(keys)} skipped)")
+    return usable, len(keys) - len(usable)
+
+
+def load_episodes(path, space, scheme: str, task: str | None = None, names: list[str] | None = None):
+    """Demos of a gazegoal dataset as goal-source episodes: ``(episodes, skipped)``.
+
+    ``scheme`` decides the boundaries: ``gaze`` reads ``subtask_boundaries`` (demos whose
+    segmentation is invalid are skipped and counted: :func:`usable_demos`), ``oracle`` derives
+    them from ``subtask``.
+    """
+    check_scheme(scheme)
+    keys, skipped = usable_demos(path, scheme, task, names)
+    episodes = []
+    with open_dataset(path) as f:
         for key in keys:
             group = f["data"][key]
             obs = {k: np.asarray(group[f"obs/{k}"]) for k in space.keys if f"obs/{k}" in group}
-            goals = space.vector(obs)
             boundaries = None
             if scheme == "gaze":
-                if "subtask_boundaries" not in group:
-                    raise DatasetError(
-                        f"{path}: data/{key} has no subtask_boundaries; run `gazegoal segment {path}` first"
-                    )
-                if group["subtask_boundaries"].attrs.get("status") != "ok":
-                    skipped += 1
-                    continue
                 boundaries = np.asarray(group["subtask_boundaries"])
             elif scheme == "oracle":
                 boundaries = boundaries_from_subtask(np.asarray(group["subtask"]))
-            episodes.append(Episode(key, goals, boundaries, np.asarray(group["states"][0])))
-    if not episodes:
-        raise DatasetError(f"{path}: every demo's segmentation is invalid ({skipped} skipped)")
+            episodes.append(Episode(key, space.vector(obs), boundaries, np.asarray(group["states"][0])))
     return episodes, skipped
 
 

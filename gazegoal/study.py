@@ -57,7 +57,9 @@ PERTURBATIONS = {**{f"oracle {k:+d}": {"shift": k} for k in (-20, -10, -5, -2, 2
 DOSE_MARGIN = -0.10
 SETTINGS |= {name: {"goals": "gaze"} for name in PERTURBATIONS}
 COPIED = {**SEGMENTER_VARIANTS, **PERTURBATIONS}
-GROUPS = {"all": [n for n in SETTINGS if n not in PERTURBATIONS], "dose": ["oracle", *PERTURBATIONS]}
+# "all" is docs/hypotheses.md's settings; gaze-w5 (a segmenter ablation) runs only when named
+GROUPS = {"all": [n for n in SETTINGS if n not in (*PERTURBATIONS, "gaze-w5")], "dose": ["oracle", *PERTURBATIONS]}
+MAIN_TASKS = ("OpenCap", "WrapCandy")  # where the main comparisons (H1-H3) have 5 training seeds
 
 
 def key(setting: str) -> str:
@@ -67,18 +69,24 @@ def key(setting: str) -> str:
 
 @dataclass(frozen=True)
 class Hypothesis:
-    """gaze - ``against`` > ``margin``, on ``tasks`` (empty: every task)."""
+    """gaze - ``against`` > ``margin``, on ``tasks`` (empty: every task); ``main``: one of the main
+    comparisons, which have more training seeds on :data:`MAIN_TASKS`."""
 
     name: str
     against: str  # a setting, or "best fixed" (the fixed horizon whose selection rollouts did best)
     margin: float
     tasks: tuple[str, ...] = ()
+    main: bool = False
+
+    def seeds_required(self, task: str) -> int:
+        """docs/hypotheses.md's replication, before which a verdict is only interim."""
+        return 5 if self.main and task in MAIN_TASKS else 3
 
 
 HYPOTHESES = (
-    Hypothesis("H1", "best fixed", 0.0),
-    Hypothesis("H2", "none", 0.0),
-    Hypothesis("H3", "oracle", -0.10),
+    Hypothesis("H1", "best fixed", 0.0, main=True),
+    Hypothesis("H2", "none", 0.0, main=True),
+    Hypothesis("H3", "oracle", -0.10, main=True),
     Hypothesis("H4", "gaze-norefine", 0.0, ("OpenCap",)),
     Hypothesis("H5", "final", 0.0, ("WrapCandy", "OpenCap")),
 )
@@ -130,7 +138,11 @@ def successes(rows: list[dict], task: str, setting: str, goal_source: str) -> di
     out: dict[int, dict[tuple, bool]] = {}
     for r in rows:
         if (r["task"], r["setting"], r["goal_source"]) == (task, setting, goal_source):
-            out.setdefault(r["seed"], {})[(r["episode"], r["initial_state"])] = r["success"]
+            episodes = out.setdefault(r["seed"], {})
+            if (r["episode"], r["initial_state"]) in episodes:
+                raise ValueError(f"{task} {setting!r} {goal_source} seed {r['seed']}: episode {r['episode']} "
+                                 "appears twice; one run's file per seed")
+            episodes[(r["episode"], r["initial_state"])] = r["success"]
     return out
 
 
@@ -177,13 +189,14 @@ def verdict(low: float, high: float, margin: float) -> str:
 
 
 def best_fixed(runs: list[dict], task: str) -> str | None:
-    """The fixed horizon whose selection rollouts (validation demos, never the test episodes)
-    succeeded most on average over its seeds; None until every one of them has run (H1 is against
-    the best of all three, never of those that happen to have run)."""
+    """The fixed horizon whose selection rollouts (validation demos with their own goals, never the
+    test episodes; one choice for both goal sources) succeeded most on average over its seeds, ties
+    broken by sub-tasks done there, then by the shorter horizon; None until every one of them has
+    run (H1 is against the best of all three, never of those that happen to have run)."""
     scores = {}
     for setting in FIXED:
-        chosen = [float(r["select_success"]) for r in runs
+        chosen = [(float(r["select_success"]), float(r["select_progress"])) for r in runs
                   if r["task"] == task and r["setting"] == setting and r["select_success"] not in ("", None)]
         if chosen:
-            scores[setting] = float(np.mean(chosen))
+            scores[setting] = tuple(np.mean(chosen, axis=0))
     return max(scores, key=scores.get) if len(scores) == len(FIXED) else None

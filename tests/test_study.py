@@ -48,14 +48,17 @@ def test_verdicts_follow_the_interval_and_the_margin():
 
 
 def test_h1s_fixed_horizon_is_chosen_by_selection_once_all_three_have_run():
-    def run(setting, seed, score):
-        return {"task": "OpenCap", "setting": setting, "seed": seed, "select_success": score}
+    def run(setting, seed, score, progress=1.0):
+        return {"task": "OpenCap", "setting": setting, "seed": seed, "select_success": score,
+                "select_progress": progress}
 
     runs = [run("fixed H=5", 0, 0.9), run("fixed H=10", 0, 0.6), run("fixed H=10", 1, 0.8)]
     assert best_fixed(runs, "OpenCap") is None, "H1 is against the best of H = 5, 10, 20, not of those run so far"
     runs += [run("fixed H=20", 0, 0.95), run("fixed H=20", 1, 0.5)]
     assert best_fixed(runs, "OpenCap") == "fixed H=5", "the highest mean selection success over seeds"
     assert best_fixed(runs, "WrapCandy") is None
+    tied = [run("fixed H=5", 0, 0.8, 1.8), run("fixed H=10", 0, 0.8, 1.9), run("fixed H=20", 0, 0.8, 1.9)]
+    assert best_fixed(tied, "OpenCap") == "fixed H=10", "ties: more sub-tasks done, then the shorter horizon"
 
 
 def test_settings_are_paired_by_seed_and_initial_state_and_a_mismatch_is_refused(tmp_path):
@@ -78,10 +81,12 @@ def test_settings_are_paired_by_seed_and_initial_state_and_a_mismatch_is_refused
 
 def test_report_regenerates_the_page_from_the_files(tmp_path):
     rng = np.random.default_rng(2)
-    for seed in range(3):
+    for seed in range(5):
         for setting, rate in (("gaze", 0.9), ("none", 0.1), ("fixed H=5", 0.4), ("fixed H=10", 0.5),
-                              ("fixed H=20", 0.3), ("oracle", 0.9), ("oracle +5", 0.9), ("oracle +20", 0.2)):
-            simulated_run(tmp_path, setting, seed, rate, rng)
+                              ("fixed H=20", 0.3), ("oracle", 1.0), ("oracle +5", 1.0), ("oracle +20", 0.2),
+                              ("oracle -2", 1.0)):
+            if seed < 3 or setting in ("gaze", "none"):  # H2 at its 5 seeds, the rest at 3
+                simulated_run(tmp_path, setting, seed, rate, rng)
     readme = tmp_path / "project.md"
     readme.write_text(f"# A project\n\n{HEADLINE[0]}\nan old table\n{HEADLINE[1]}\n\nThe rest.\n")
     report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(tmp_path), "--readme", str(readme)]
@@ -89,16 +94,18 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
     assert result.returncode == 0, result.stderr[-2000:]
     project = readme.read_text()
     assert "an old table" not in project and project.startswith("# A project") and project.endswith("The rest.\n")
-    assert "| OpenCap | demo | H2: gaze vs none | 0.9" in project and "| 3 | supported |" in project
+    assert "| OpenCap | demo | H2: gaze vs none | 0.9" in project and "| 5 | supported |" in project
     page = (tmp_path / "README.md").read_text()
     assert "| gaze | " in page and "| fixed H=10 | " in page
     h1 = next(line for line in page.splitlines() if line.startswith("| H1 |"))
-    assert "fixed H=10" in h1 and "supported" in h1, "the best fixed horizon by selection, not by test success"
+    assert "fixed H=10" in h1 and "| supported (interim: 3 of 5 seeds) |" in h1, \
+        "the best fixed horizon by selection, not by test success; a verdict before the replication is interim"
     h2 = next(line for line in page.splitlines() if line.startswith("| H2 |"))
-    assert "| 3 |" in h2 and h2.endswith("| supported |")
+    assert "| 5 |" in h2 and h2.endswith("| supported |")
     assert "| H5 | final | 0 |" in page and "not run" in page
-    dose = {line.split(" | ")[0][2:]: line for line in page.splitlines() if line.startswith("| +")}
-    assert sorted(dose) == ["+20", "+5"] and dose["+20"].endswith("| no |"), "a 20-step error is not tolerated"
+    dose = {line.split(" | ")[0][2:]: line for line in page.splitlines() if line.startswith(("| +", "| -"))}
+    assert sorted(dose) == ["+20", "+5", "-2"] and dose["+20"].endswith("| no |"), "a 20-step error is not tolerated"
+    assert "earlier: 2 steps (1 shifts run), later: 5 steps (2 shifts run)." in page
     assert (tmp_path / "opencap-demo-dose.png").stat().st_size
     assert (tmp_path / "differences.png").stat().st_size and (tmp_path / "opencap-demo.png").stat().st_size
 

@@ -12,7 +12,7 @@ from conftest import THETA_POS_TWO_DEMOS
 
 import gazegoal  # noqa: F401  (registers the ids)
 from gazegoal.dataset import DatasetError
-from gazegoal.episodes import load_episodes
+from gazegoal.episodes import load_episodes, usable_demos
 from gazegoal.goals import GoalSpace, boundaries_from_subtask, goal_indices, segment_ends
 from gazegoal.envs.opencap import OpenCap
 
@@ -223,6 +223,14 @@ def test_bad_wrapper_input(dataset, segmented, tmp_path):
         f["data/demo_0/subtask_boundaries"].attrs["status"] = "invalid"
     episodes, skipped = load_episodes(broken, SPACE, "gaze")
     assert skipped == 1 and [e.name for e in episodes] == ["demo_1"]
+    assert usable_demos(broken, "gaze") == (["demo_1"], 1)
+    assert usable_demos(broken, "oracle") == (["demo_0", "demo_1"], 0)
+    # the study names each episode's initial state from usable_demos: the env must start where it says
+    env = gym.make("GazeGoal-OpenCap", goals="gaze", goal_source="demo", dataset=str(broken))
+    env.reset(seed=0)
+    with h5py.File(broken) as f:
+        assert np.array_equal(env.unwrapped.task.get_state(), f["data/demo_1/states"][0])
+    env.close()
 
 
 def test_registration_from_plain_gymnasium():

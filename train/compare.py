@@ -44,6 +44,7 @@ from gazegoal import logs
 from gazegoal.dataset import DatasetError
 from gazegoal.files import write_csv
 from gazegoal.envs.recorder import check_local_workers
+from gazegoal.episodes import usable_demos
 from gazegoal.metrics import wilson
 from gazegoal.pipeline import segment_dataset
 from gazegoal.plots import result_bars
@@ -64,7 +65,8 @@ class StudyConfig:
     """The grid around the runs: which settings, how many training seeds, where results go."""
 
     settings: str = arg("all", "comma-separated names from SETTINGS (spaces and '=' dropped: fixedH10, oracle+5), or a "
-                               "group: all (every setting but the dose-response's), dose (oracle and its perturbations)")
+                               "group: all (docs/hypotheses.md's settings: neither gaze-w5 nor the dose-response's), "
+                               "dose (oracle and its perturbations)")
     seeds: int = arg(3, "training seeds per setting (0, 1, ...)")
     out: str = arg("", "folder of the results files; default runs/compare-<task>")
     runs: str = arg("", "folder of the bc.py runs and segmented copies; default --out")
@@ -180,8 +182,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def export_episodes(results: Path, setting: str, config: TrainConfig, metrics: dict) -> Path:
     """A run's evaluated episodes as the study's rows (:mod:`gazegoal.study`). An episode's initial
-    state is named by its placement's seed: the evaluated demo's collection seed with demo goals,
-    the episode's reset seed with learned ones (a fresh placement)."""
+    state is named by its placement's seed: the collection seed of the demo the environment started
+    from with demo goals (of the demos its goal source uses, in its order), the episode's reset seed
+    with learned ones (a fresh placement)."""
     run_dir = run_folder(config, metrics["data"], metrics["segmentation"])
     with open(evaluation_folder(config, run_dir, metrics.get("test")) / "episodes.csv", newline="") as fh:
         episodes = list(csv.DictReader(fh))
@@ -189,7 +192,7 @@ def export_episodes(results: Path, setting: str, config: TrainConfig, metrics: d
     if config.goal_source == "demo":
         where = eval_env_kwargs(config, *split(Path(config.dataset), config.valid_fraction))
         seeds = demo_seeds(Path(where["dataset"]))
-        evaluated = [seeds[name] for name in where["demos"] or seeds]
+        evaluated = [seeds[name] for name in usable_demos(where["dataset"], config.goals, names=where["demos"])[0]]
         placement = lambda seed: evaluated[DemoOrder(len(evaluated)).pick(seed)]  # noqa: E731
     rows = [{"task": config.task, "setting": setting, "goal_source": config.goal_source, "seed": config.seed,
              "episode": e["episode"], "initial_state": placement(int(e["seed"])), "success": e["success"],

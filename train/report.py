@@ -15,6 +15,7 @@ Nothing here trains or rolls out: the pages are a function of the committed file
 from __future__ import annotations
 
 import sys
+from os.path import relpath
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,11 +29,15 @@ from gazegoal.study import (DOSE_MARGIN, HEADLINE, HYPOTHESES, PERTURBATIONS, RE
                             bootstrap, load_episodes, load_runs, paired, successes, verdict)
 from gazegoal.training.config import arg, parse_config
 
-# docs/hypotheses.md, added 2026-12-16: the recipe was fixed on these placements
-LEARNED_CAVEAT = ("Fresh placements (seeds 10000 + 1000 s + episode); bc.py's recipe was chosen on OpenCap's gaze "
-                  "setting evaluated on these same placements, so its learned-goal rows are not a clean test "
-                  "([hypotheses.md](../hypotheses.md#design)); the demo-goal rows run on a test set no choice has seen.")
 
+
+def learned_caveat(hypotheses: str) -> str:
+    """What learned-goal rows carry beside them (docs/hypotheses.md, added 2026-12-16), linking to
+    ``hypotheses`` (the page's path as seen from where the caveat is written)."""
+    return ("Learned goals run on fresh placements (seeds 10000 + 1000 s + episode), the ones bc.py's recipe was "
+            "chosen on with OpenCap's gaze setting (OpenCap's gaze seeds 0-2 are those very runs), so these rows are "
+            f"not a clean test ([hypotheses.md]({hypotheses}#design)); demo goals run on a test set no choice "
+            "has seen.")
 
 
 @dataclass
@@ -81,13 +86,22 @@ def dose_table(rows: list[dict], task: str, source: str, resamples: int, folder:
                            "mean": mean, "low": low, "high": high})
     if not points:
         return []
+    for p in points:
+        p["tolerated"] = verdict(p["low"], p["high"], DOSE_MARGIN) == "supported"
     chart = f"{task.lower()}-{source}-dose.png"
     dose_response(points, folder / chart)
+
+    def largest(direction: int) -> str:
+        shifts = [p for p in points if p["shift"] is not None and p["shift"] * direction > 0]
+        if not shifts:
+            return "not run"
+        return f"{max((abs(p['shift']) for p in shifts if p['tolerated']), default=0)} steps ({len(shifts)} shifts run)"
     return ["| D: perturbation | seeds paired | X - oracle | 95 % CI | tolerated (above " f"{DOSE_MARGIN:+.2f}) |",
             "|---|---|---|---|---|",
             *[f"| {p['label']} | {p['seeds']} | {p['mean']:+.2f} | {p['low']:+.2f} to {p['high']:+.2f} | "
-              f"{'yes' if verdict(p['low'], p['high'], DOSE_MARGIN) == 'supported' else 'no'} |" for p in points],
-            "", f"![{task} {source} dose-response]({chart})", ""]
+              f"{'yes' if p['tolerated'] else 'no'} |" for p in points],
+            "", f"Tolerated error (the largest shift k whose interval lies above {DOSE_MARGIN:+.2f}): "
+            f"earlier: {largest(-1)}, later: {largest(+1)}.", "", f"![{task} {source} dose-response]({chart})", ""]
 
 
 def success_rate(rows: list[dict], task: str, setting: str, source: str, seeds) -> float:
@@ -98,7 +112,8 @@ def success_rate(rows: list[dict], task: str, setting: str, source: str, seeds) 
 
 def comparisons(rows: list[dict], runs: list[dict], task: str, source: str, resamples: int) -> list[dict]:
     """Each hypothesis that applies to ``task``: X, the seeds paired, the two settings' success over
-    them, gaze - X with its bootstrap interval and the verdict (``seeds`` 0 when not both have run)."""
+    them, gaze - X with its bootstrap interval, the spread of the per-seed differences and the
+    verdict, interim below the hypothesis' replication (``seeds`` 0 when not both have run)."""
     out = []
     for h in HYPOTHESES:
         if h.tasks and task not in h.tasks:
@@ -109,19 +124,27 @@ def comparisons(rows: list[dict], runs: list[dict], task: str, source: str, resa
                   "margin": h.margin, "seeds": len(diffs)}
         if diffs:
             mean, low, high = bootstrap(diffs, resamples)
-            result |= {"mean": mean, "low": low, "high": high, "verdict": verdict(low, high, h.margin),
+            required = h.seeds_required(task)
+            result |= {"mean": mean, "low": low, "high": high, "verdict": verdict(low, high, h.margin)
+                       + ("" if len(diffs) >= required else f" (interim: {len(diffs)} of {required} seeds)"),
+                       "seed_sd": float(np.std([d.mean() for d in diffs.values()], ddof=1)) if len(diffs) > 1 else None,
                        "gaze": success_rate(rows, task, "gaze", source, diffs),
                        "x": success_rate(rows, task, against, source, diffs)}
         out.append(result)
     return out
 
 
-def headline(tested: list[dict]) -> list[str]:
-    """The README's table of the paired comparisons that have run."""
-    return ["| task | goals | hypothesis | gaze | X | gaze - X (95 % CI) | seeds | verdict |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- |",
-            *[f"| {c['task']} | {c['source']} | {c['name']}: gaze vs {c['against']} | {c['gaze']:.2f} | {c['x']:.2f} | "
-              f"{c['mean']:+.2f} ({c['low']:+.2f} to {c['high']:+.2f}) | {c['seeds']} | {c['verdict']} |" for c in tested]]
+def headline(tested: list[dict], hypotheses: str) -> list[str]:
+    """The README's table of the paired comparisons that have run, the learned-goal caveat under it."""
+    mark = {"learned": "learned †"}
+    table = ["| task | goals | hypothesis | gaze | X | gaze - X (95 % CI) | seeds | verdict |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |",
+             *[f"| {c['task']} | {mark.get(c['source'], c['source'])} | {c['name']}: gaze vs {c['against']} | "
+               f"{c['gaze']:.2f} | {c['x']:.2f} | {c['mean']:+.2f} ({c['low']:+.2f} to {c['high']:+.2f}) | "
+               f"{c['seeds']} | {c['verdict']} |" for c in tested]]
+    if any(c["source"] == "learned" for c in tested):
+        table += ["", f"† {learned_caveat(hypotheses)}"]
+    return table
 
 
 def replace_block(path: Path, block: list[str]) -> None:
@@ -138,6 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     config = parse_config(ReportConfig, argv, description=__doc__)
     results = Path(config.results)
     page = Path(config.page) if config.page else results / "README.md"
+    hypotheses = results.parent / "hypotheses.md"
     try:
         rows, runs = load_episodes(results), load_runs(results)
     except (OSError, ValueError) as exc:
@@ -150,7 +174,10 @@ def main(argv: list[str] | None = None) -> int:
 
     lines = ["# The downstream study's results", "",
              "Generated by `python train/report.py` from the per-episode files beside this page; do not edit by hand. "
-             "Hypotheses, design and verdict rule: [hypotheses.md](../hypotheses.md).", ""]
+             f"Hypotheses, design and verdict rule: [hypotheses.md]({relpath(hypotheses, page.parent)}). A verdict on "
+             "fewer training seeds than the hypothesis' replication is marked interim. Each setting's 95 % interval "
+             "is Wilson's over its episodes pooled, which ignores the spread between training seeds (see per seed); "
+             "the paired differences' intervals resample the seeds.", ""]
     tested = []
     for task in in_order({r["task"] for r in rows}, TASKS):
         for source in dict.fromkeys(r["goal_source"] for r in rows if r["task"] == task):
@@ -158,14 +185,16 @@ def main(argv: list[str] | None = None) -> int:
             chart = f"{task.lower()}-{source}.png"
             result_bars(summary, page.parent / chart)
             lines += [f"## {task}, {source} goals", "",
-                      *([LEARNED_CAVEAT, ""] if source == "learned" else []),
+                      *([learned_caveat(relpath(hypotheses, page.parent)), ""] if source == "learned" else []),
                       "| setting | success | 95 % CI | seeds | per seed | sub-tasks done |", "|---|---|---|---|---|---|",
                       *table, "", f"![{task} {source}]({chart})", "",
-                      "| hypothesis | X | seeds paired | gaze - X | 95 % CI | margin | verdict |", "|---|---|---|---|---|---|---|"]
+                      "| hypothesis | X | seeds paired | gaze - X | 95 % CI | sd over seeds | margin | verdict |",
+                      "|---|---|---|---|---|---|---|---|"]
             for c in comparisons(rows, runs, task, source, config.resamples):
+                sd = "" if c.get("seed_sd") is None else f"{c['seed_sd']:.2f}"
                 lines.append(f"| {c['name']} | {c['against']} | {c['seeds']} | {c['mean']:+.2f} | {c['low']:+.2f} to "
-                             f"{c['high']:+.2f} | {c['margin']:+.2f} | {c['verdict']} |" if c["seeds"] else
-                             f"| {c['name']} | {c['against']} | 0 | | | {c['margin']:+.2f} | not run |")
+                             f"{c['high']:+.2f} | {sd} | {c['margin']:+.2f} | {c['verdict']} |" if c["seeds"] else
+                             f"| {c['name']} | {c['against']} | 0 | | | | {c['margin']:+.2f} | not run |")
                 tested += [c] if c["seeds"] else []
             lines += ["", *dose_table(rows, task, source, config.resamples, page.parent)]
     if tested:
@@ -174,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
         lines[4:4] = ["![paired differences](differences.png)", ""]
     try:
         if config.readme:
-            replace_block(Path(config.readme), headline(tested))
+            replace_block(Path(config.readme), headline(tested, relpath(hypotheses, Path(config.readme).parent)))
     except (OSError, ValueError) as exc:
         print(f"report.py: error: {exc}", file=sys.stderr)
         return 2
