@@ -109,12 +109,13 @@ def paired_differences(rows: list[dict], path=None):
     means = np.array([r["mean"] for r in rows])
     err = [means - [r["low"] for r in rows], [r["high"] for r in rows] - means]
     ax.errorbar(means, y, xerr=err, fmt="o", color="tab:blue", capsize=3)
-    ax.scatter([r["margin"] for r in rows], y, marker="|", s=200, color="tab:red", label="margin")
+    ax.scatter([r["margin"] for r in rows], y, marker="|", s=200, color="tab:red")
     ax.axvline(0, color="grey", lw=0.8)
     ax.set_yticks(y, [r["label"] for r in rows], fontsize=8)
-    ax.set_xlim(-1, 1)
-    ax.set_xlabel("paired difference in success, gaze - X (95 % two-level bootstrap)")
-    ax.legend(loc="lower right", fontsize=8)
+    reach = max(abs(v) for r in rows for v in (r["low"], r["high"], r["margin"]))
+    span = min(1.0, max(0.3, np.ceil((reach + 0.05) * 10) / 10))  # the intervals legible, never past +-1
+    ax.set_xlim(-span, span)
+    ax.set_xlabel("gaze - X in success, 95 % interval (red: margin)")
     fig.tight_layout()
     return _save(fig, path)
 
