@@ -74,13 +74,20 @@ def heatmaps(grids: dict, windows, thetas, n_demos: int, title: str, path=None, 
 
 
 def result_bars(summary: list[dict], path=None):
-    """Success rate per setting with its 95 % interval, and (when given) mean sub-tasks done."""
+    """Success rate per setting with its 95 % interval, each training seed's rate as a dot (when a
+    summary has ``per_seed``), and (when given) mean sub-tasks done."""
     panels = 2 if all("subtasks_done" in s for s in summary) else 1
     fig, axes = plt.subplots(1, panels, figsize=(panels * (0.9 * len(summary) + 1.5), 3.2), squeeze=False)
     ticks = (range(len(summary)), [s["setting"] for s in summary])
     rates = [s["success"] / max(s["episodes"], 1) for s in summary]
     err = [[r - s["low"] for r, s in zip(rates, summary)], [s["high"] - r for r, s in zip(rates, summary)]]
     axes[0, 0].bar(ticks[0], rates, yerr=err, capsize=4, color="tab:blue")
+    for x, s in enumerate(summary):  # the spread a pooled interval hides
+        seeds = s.get("per_seed", [])
+        axes[0, 0].scatter(np.full(len(seeds), x), seeds, s=14, color="black", zorder=3,
+                           label="a training seed" if seeds and x == 0 else None)
+    if any(s.get("per_seed") for s in summary):
+        axes[0, 0].legend(loc="lower left", fontsize=7)
     axes[0, 0].set_ylim(0, 1)
     axes[0, 0].set_ylabel("success rate (95 % CI)")
     if panels == 2:

@@ -70,7 +70,8 @@ def setting_table(rows: list[dict], task: str, source: str) -> tuple[list[str], 
         done = float(np.mean([r["subtasks_done"] for r in mine]))
         lines.append(f"| {setting} | {wins}/{len(mine)} | {low:.2f}-{high:.2f} | {len(seeds)} | {per_seed} | {done:.2f} |")
         summary.append({"setting": setting, "success": wins, "episodes": len(mine), "low": low, "high": high,
-                        "subtasks_done": done})
+                        "subtasks_done": done, "per_seed": [float(np.mean([r["success"] for r in mine if r["seed"] == s]))
+                                                            for s in seeds]})
     return lines, summary
 
 
