@@ -15,8 +15,8 @@ Nothing here trains or rolls out: the pages are a function of the committed file
 from __future__ import annotations
 
 import sys
-from os.path import relpath
 from dataclasses import dataclass
+from os.path import relpath
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +28,6 @@ from gazegoal.plots import dose_response, paired_differences, result_bars
 from gazegoal.study import (DOSE_MARGIN, HEADLINE, HYPOTHESES, PERTURBATIONS, RESAMPLES, SETTINGS, best_fixed,
                             bootstrap, load_episodes, load_runs, paired, successes, verdict)
 from gazegoal.training.config import arg, parse_config
-
 
 
 def learned_caveat(hypotheses: str) -> str:
@@ -63,15 +62,14 @@ def setting_table(rows: list[dict], task: str, source: str) -> tuple[list[str], 
     ran = {r["setting"] for r in rows if (r["task"], r["goal_source"]) == (task, source)}
     for setting in in_order(ran, SETTINGS):
         mine = [r for r in rows if (r["task"], r["setting"], r["goal_source"]) == (task, setting, source)]
-        seeds = sorted({r["seed"] for r in mine})
+        by_seed = [[r["success"] for r in mine if r["seed"] == s] for s in sorted({r["seed"] for r in mine})]
         wins = sum(r["success"] for r in mine)
         low, high = wilson(wins, len(mine))
-        per_seed = "/".join(str(sum(r["success"] for r in mine if r["seed"] == s)) for s in seeds)
+        per_seed = "/".join(str(sum(seed)) for seed in by_seed)
         done = float(np.mean([r["subtasks_done"] for r in mine]))
-        lines.append(f"| {setting} | {wins}/{len(mine)} | {low:.2f}-{high:.2f} | {len(seeds)} | {per_seed} | {done:.2f} |")
+        lines.append(f"| {setting} | {wins}/{len(mine)} | {low:.2f}-{high:.2f} | {len(by_seed)} | {per_seed} | {done:.2f} |")
         summary.append({"setting": setting, "success": wins, "episodes": len(mine), "low": low, "high": high,
-                        "subtasks_done": done, "per_seed": [float(np.mean([r["success"] for r in mine if r["seed"] == s]))
-                                                            for s in seeds]})
+                        "subtasks_done": done, "per_seed": [float(np.mean(seed)) for seed in by_seed]})
     return lines, summary
 
 
