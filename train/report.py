@@ -62,7 +62,7 @@ def setting_table(rows: list[dict], task: str, source: str) -> tuple[list[str], 
     ran = {r["setting"] for r in rows if (r["task"], r["goal_source"]) == (task, source)}
     for setting in in_order(ran, SETTINGS):
         mine = [r for r in rows if (r["task"], r["setting"], r["goal_source"]) == (task, setting, source)]
-        by_seed = [[r["success"] for r in mine if r["seed"] == s] for s in sorted({r["seed"] for r in mine})]
+        by_seed = [list(seed.values()) for _, seed in sorted(successes(rows, task, setting, source).items())]
         wins = sum(r["success"] for r in mine)
         low, high = wilson(wins, len(mine))
         per_seed = "/".join(str(sum(seed)) for seed in by_seed)
