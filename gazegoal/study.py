@@ -59,7 +59,8 @@ SETTINGS |= {name: {"goals": "gaze"} for name in PERTURBATIONS}
 COPIED = {**SEGMENTER_VARIANTS, **PERTURBATIONS}
 # "all" is docs/hypotheses.md's settings; gaze-w5 (a segmenter ablation) runs only when named
 GROUPS = {"all": [n for n in SETTINGS if n not in (*PERTURBATIONS, "gaze-w5")], "dose": ["oracle", *PERTURBATIONS]}
-MAIN_TASKS = ("OpenCap", "WrapCandy")  # where the main comparisons (H1-H3) have 5 training seeds
+MAIN_TASKS = ("OpenCap", "WrapCandy")  # where the main comparisons (H1-H3) have MAIN_SEEDS training seeds
+MAIN_SEEDS, SEEDS = 5, 3  # docs/hypotheses.md's replication: main comparisons on MAIN_TASKS, everything else
 
 
 def key(setting: str) -> str:
@@ -80,7 +81,14 @@ class Hypothesis:
 
     def seeds_required(self, task: str) -> int:
         """docs/hypotheses.md's replication, before which a verdict is only interim."""
-        return 5 if self.main and task in MAIN_TASKS else 3
+        return MAIN_SEEDS if self.main and task in MAIN_TASKS else SEEDS
+
+    def applies(self, task: str) -> bool:
+        return not self.tasks or task in self.tasks
+
+    def compares(self, setting: str) -> bool:
+        """Whether ``setting`` is one side of this hypothesis (every fixed horizon is a candidate for H1)."""
+        return setting in ("gaze", self.against) or (self.against == "best fixed" and setting in FIXED)
 
 
 HYPOTHESES = (
@@ -90,6 +98,12 @@ HYPOTHESES = (
     Hypothesis("H4", "gaze-norefine", 0.0, ("OpenCap",)),
     Hypothesis("H5", "final", 0.0, ("WrapCandy", "OpenCap")),
 )
+
+
+def seeds_planned(task: str, setting: str) -> int:
+    """The training seeds ``setting`` runs with on ``task``: the most any hypothesis comparing it
+    there needs; :data:`SEEDS` for the rest (D's perturbations, a setting no hypothesis claims on that task)."""
+    return max((h.seeds_required(task) for h in HYPOTHESES if h.applies(task) and h.compares(setting)), default=SEEDS)
 
 
 def episode_file(results: Path, task: str, setting: str, goal_source: str, seed: int) -> Path:

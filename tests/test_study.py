@@ -107,6 +107,9 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
     assert sorted(dose) == ["+20", "+5", "-2"] and dose["+20"].endswith("| no |"), "a 20-step error is not tolerated"
     assert "earlier: 2 steps (1 shifts run), later: 5 steps (2 shifts run)." in page
     assert (tmp_path / "opencap-demo-dose.png").stat().st_size
+    assert "| OpenCap | demo | 5/5 | 0/3 | 3/5 | 3/5 | 3/5 | 3/5 | 0/3 | 5/5 | 3/10 |" in page, \
+        "the grid: seeds run / planned (5 for H1-H3's settings on OpenCap, 3 for the rest), D's perturbations complete"
+    assert "| MoveFlask | learned | 0/3 |" in page and "\n31 of the " in page, "5 + 5 + 3 * 4 + 3 * 3 runs evaluated"
     assert (tmp_path / "differences.png").stat().st_size and (tmp_path / "opencap-demo.png").stat().st_size
 
     readme.write_text("# A project without the headline's lines\n")

@@ -25,8 +25,9 @@ from gazegoal.envs.tasks import TASKS
 from gazegoal.files import write_atomic
 from gazegoal.metrics import wilson
 from gazegoal.plots import dose_response, paired_differences, result_bars
-from gazegoal.study import (DOSE_MARGIN, HEADLINE, HYPOTHESES, PERTURBATIONS, RESAMPLES, SETTINGS, best_fixed,
-                            bootstrap, load_episodes, load_runs, paired, successes, verdict)
+from gazegoal.registration import GOAL_SOURCES
+from gazegoal.study import (DOSE_MARGIN, GROUPS, HEADLINE, HYPOTHESES, PERTURBATIONS, RESAMPLES, SETTINGS, best_fixed,
+                            bootstrap, load_episodes, load_runs, paired, seeds_planned, successes, verdict)
 from gazegoal.training.config import arg, parse_config
 
 
@@ -115,7 +116,7 @@ def comparisons(rows: list[dict], runs: list[dict], task: str, source: str, resa
     verdict, interim below the hypothesis' replication (``seeds`` 0 when not both have run)."""
     out = []
     for h in HYPOTHESES:
-        if h.tasks and task not in h.tasks:
+        if not h.applies(task):
             continue
         against = best_fixed(runs, task) if h.against == "best fixed" else h.against
         diffs = paired(rows, task, source, "gaze", against) if against else {}
@@ -131,6 +132,26 @@ def comparisons(rows: list[dict], runs: list[dict], task: str, source: str, resa
                        "x": success_rate(rows, task, against, source, diffs)}
         out.append(result)
     return out
+
+
+def grid(rows: list[dict]) -> list[str]:
+    """What of the study has run: per task and goal source, each setting's training seeds against
+    those planned, and how many of D's perturbations have all theirs."""
+    settings = GROUPS["all"]
+    lines = ["| task | goals | " + " | ".join(settings) + " | D: perturbations |", "|---" * (len(settings) + 3) + "|"]
+    runs = planned = 0
+    for task in TASKS:
+        for source in GOAL_SOURCES:
+            seeds = {s: (len(successes(rows, task, s, source)), seeds_planned(task, s))
+                     for s in [*settings, *PERTURBATIONS]}
+            runs += sum(min(done, wanted) for done, wanted in seeds.values())
+            planned += sum(wanted for _, wanted in seeds.values())
+            dose = sum(done >= wanted for s, (done, wanted) in seeds.items() if s in PERTURBATIONS)
+            lines.append(f"| {task} | {source} | " + " | ".join(f"{seeds[s][0]}/{seeds[s][1]}" for s in settings)
+                         + f" | {dose}/{len(PERTURBATIONS)} |")
+    return [*lines, "", f"{runs} of the {planned} planned runs (a setting's training seed with one goal source) "
+            "have been evaluated; a learned-goal run evaluates the demo-goal run's policy again, so only the demo-goal "
+            "ones train."]
 
 
 def headline(tested: list[dict], hypotheses: str) -> list[str]:
@@ -176,7 +197,8 @@ def main(argv: list[str] | None = None) -> int:
              f"Hypotheses, design and verdict rule: [hypotheses.md]({relpath(hypotheses, page.parent)}). A verdict on "
              "fewer training seeds than the hypothesis' replication is marked interim. Each setting's 95 % interval "
              "is Wilson's over its episodes pooled, which ignores the spread between training seeds (see per seed); "
-             "the paired differences' intervals resample the seeds.", ""]
+             "the paired differences' intervals resample the seeds. What has run so far: [the grid](#the-grid) at the "
+             "end.", ""]
     tested = []
     for task in in_order({r["task"] for r in rows}, TASKS):
         for source in dict.fromkeys(r["goal_source"] for r in rows if r["task"] == task):
@@ -196,6 +218,8 @@ def main(argv: list[str] | None = None) -> int:
                              f"| {c['name']} | {c['against']} | 0 | | | | {c['margin']:+.2f} | not run |")
                 tested += [c] if c["seeds"] else []
             lines += ["", *dose_table(rows, task, source, config.resamples, page.parent)]
+    lines += ["## The grid", "", "Training seeds run / planned (docs/hypotheses.md's replication) per setting; for D, "
+              "the perturbations run at all their seeds.", "", *grid(rows), ""]
     if tested:
         paired_differences([{"label": f"{c['task']} {c['source']} {c['name']}: gaze - {c['against']}", **c}
                             for c in tested], page.parent / "differences.png")
