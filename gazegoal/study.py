@@ -202,15 +202,32 @@ def verdict(low: float, high: float, margin: float) -> str:
     return "undetermined"
 
 
+def selection_scores(runs: list[dict], task: str) -> dict[str, dict[int, tuple[float, float]]]:
+    """Per fixed horizon that has run on ``task``, per training seed, its kept checkpoint's selection
+    success and sub-tasks done (validation demos with their own goals, never the test episodes). A
+    seed counts once: its learned-goal row evaluates the same policy as its demo-goal row."""
+    scores: dict[str, dict[int, tuple[float, float]]] = {}
+    for r in runs:
+        if r["task"] == task and r["setting"] in FIXED and r["select_success"] not in ("", None):
+            scores.setdefault(r["setting"], {})[int(r["seed"])] = (float(r["select_success"]),
+                                                                   float(r["select_progress"]))
+    return scores
+
+
 def best_fixed(runs: list[dict], task: str) -> str | None:
-    """The fixed horizon whose selection rollouts (validation demos with their own goals, never the
-    test episodes; one choice for both goal sources) succeeded most on average over its seeds, ties
-    broken by sub-tasks done there, then by the shorter horizon; None until every one of them has
-    run (H1 is against the best of all three, never of those that happen to have run)."""
-    scores = {}
-    for setting in FIXED:
-        chosen = [(float(r["select_success"]), float(r["select_progress"])) for r in runs
-                  if r["task"] == task and r["setting"] == setting and r["select_success"] not in ("", None)]
-        if chosen:
-            scores[setting] = tuple(np.mean(chosen, axis=0))
-    return max(scores, key=scores.get) if len(scores) == len(FIXED) else None
+    """The fixed horizon whose selection rollouts succeeded most on average over its seeds (one
+    choice for both goal sources), ties broken by sub-tasks done there, then by the shorter horizon;
+    None until every one of them has run (H1 is against the best of all three, never of those that
+    happen to have run)."""
+    scores = selection_scores(runs, task)
+    if len(scores) < len(FIXED):
+        return None
+    means = {setting: tuple(np.mean(list(scores[setting].values()), axis=0)) for setting in FIXED}
+    return max(means, key=means.get)
+
+
+def fixed_seeds(runs: list[dict], task: str) -> int:
+    """The fewest training seeds any fixed horizon has on ``task``: until each has all its seeds,
+    the choice of H1's horizon, and so H1's verdict, can still change."""
+    scores = selection_scores(runs, task)
+    return min((len(scores.get(setting, {})) for setting in FIXED), default=0)

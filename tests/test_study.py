@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gazegoal.study import HEADLINE, best_fixed, bootstrap, load_episodes, paired, verdict, write_run
+from gazegoal.study import HEADLINE, best_fixed, bootstrap, fixed_seeds, load_episodes, paired, verdict, write_run
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -48,8 +48,8 @@ def test_verdicts_follow_the_interval_and_the_margin():
 
 
 def test_h1s_fixed_horizon_is_chosen_by_selection_once_all_three_have_run():
-    def run(setting, seed, score, progress=1.0):
-        return {"task": "OpenCap", "setting": setting, "seed": seed, "select_success": score,
+    def run(setting, seed, score, progress=1.0, source="demo"):
+        return {"task": "OpenCap", "setting": setting, "goal_source": source, "seed": seed, "select_success": score,
                 "select_progress": progress}
 
     runs = [run("fixed H=5", 0, 0.9), run("fixed H=10", 0, 0.6), run("fixed H=10", 1, 0.8)]
@@ -59,6 +59,10 @@ def test_h1s_fixed_horizon_is_chosen_by_selection_once_all_three_have_run():
     assert best_fixed(runs, "WrapCandy") is None
     tied = [run("fixed H=5", 0, 0.8, 1.8), run("fixed H=10", 0, 0.8, 1.9), run("fixed H=20", 0, 0.8, 1.9)]
     assert best_fixed(tied, "OpenCap") == "fixed H=10", "ties: more sub-tasks done, then the shorter horizon"
+    once = [run("fixed H=5", 0, 0.9), run("fixed H=5", 0, 0.9, source="learned"), run("fixed H=5", 1, 0.1),
+            run("fixed H=10", 0, 0.6), run("fixed H=20", 0, 0.55), run("fixed H=20", 1, 0.55)]
+    assert best_fixed(once, "OpenCap") == "fixed H=10", "a seed's learned-goal row is the same policy: counted once"
+    assert fixed_seeds(once, "OpenCap") == 1 and fixed_seeds(once, "WrapCandy") == 0
 
 
 def test_settings_are_paired_by_seed_and_initial_state_and_a_mismatch_is_refused(tmp_path):
@@ -87,6 +91,8 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
                               ("oracle -2", 1.0)):
             if seed < 3 or setting in ("gaze", "none"):  # H2 at its 5 seeds, the rest at 3
                 simulated_run(tmp_path, setting, seed, rate, rng)
+    for seed in (3, 4):  # one fixed horizon at 5 seeds: H1 pairs 5, but its choice waits for the others'
+        simulated_run(tmp_path, "fixed H=10", seed, 0.5, rng)
     readme = tmp_path / "project.md"
     readme.write_text(f"# A project\n\n{HEADLINE[0]}\nan old table\n{HEADLINE[1]}\n\nThe rest.\n")
     report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(tmp_path), "--readme", str(readme)]
@@ -98,8 +104,10 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
     page = (tmp_path / "README.md").read_text()
     assert "| gaze | " in page and "| fixed H=10 | " in page
     h1 = next(line for line in page.splitlines() if line.startswith("| H1 |"))
-    assert "fixed H=10" in h1 and "| supported (interim: 3 of 5 seeds) |" in h1, \
-        "the best fixed horizon by selection, not by test success; a verdict before the replication is interim"
+    assert "fixed H=10 | 5 |" in h1 and "| supported (interim: the fixed horizons at 3 of 5 seeds) |" in h1, \
+        "the best fixed horizon by selection, not by test success; interim until every horizon has its seeds"
+    h3 = next(line for line in page.splitlines() if line.startswith("| H3 |"))
+    assert h3.endswith("(interim: 3 of 5 seeds) |"), "a verdict before the replication is interim"
     h2 = next(line for line in page.splitlines() if line.startswith("| H2 |"))
     assert "| 5 |" in h2 and h2.endswith("| supported |")
     assert "| H5 | final | 0 |" in page and "not run" in page
@@ -107,9 +115,9 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
     assert sorted(dose) == ["+20", "+5", "-2"] and dose["+20"].endswith("| no |"), "a 20-step error is not tolerated"
     assert "earlier: 2 steps (1 shifts run), later: 5 steps (2 shifts run)." in page
     assert (tmp_path / "opencap-demo-dose.png").stat().st_size
-    assert "| OpenCap | demo | 5/5 | 0/3 | 3/5 | 3/5 | 3/5 | 3/5 | 0/3 | 5/5 | 3/10 |" in page, \
+    assert "| OpenCap | demo | 5/5 | 0/3 | 3/5 | 3/5 | 5/5 | 3/5 | 0/3 | 5/5 | 3/10 |" in page, \
         "the grid: seeds run / planned (5 for H1-H3's settings on OpenCap, 3 for the rest), D's perturbations complete"
-    assert "| MoveFlask | learned | 0/3 |" in page and "\n31 of the " in page, "5 + 5 + 3 * 4 + 3 * 3 runs evaluated"
+    assert "| MoveFlask | learned | 0/3 |" in page and "\n33 of the " in page, "5 * 3 + 3 * 3 + 3 * 3 runs evaluated"
     assert (tmp_path / "differences.png").stat().st_size and (tmp_path / "opencap-demo.png").stat().st_size
 
     readme.write_text("# A project without the headline's lines\n")

@@ -27,7 +27,7 @@ from gazegoal.metrics import wilson
 from gazegoal.plots import dose_response, paired_differences, result_bars
 from gazegoal.registration import GOAL_SOURCES
 from gazegoal.study import (DOSE_MARGIN, GROUPS, HEADLINE, HYPOTHESES, PERTURBATIONS, RESAMPLES, SETTINGS, best_fixed,
-                            bootstrap, load_episodes, load_runs, paired, seeds_planned, successes, verdict)
+                            bootstrap, fixed_seeds, load_episodes, load_runs, paired, seeds_planned, successes, verdict)
 from gazegoal.training.config import arg, parse_config
 
 
@@ -125,8 +125,11 @@ def comparisons(rows: list[dict], runs: list[dict], task: str, source: str, resa
         if diffs:
             mean, low, high = bootstrap(diffs, resamples)
             required = h.seeds_required(task)
-            result |= {"mean": mean, "low": low, "high": high, "verdict": verdict(low, high, h.margin)
-                       + ("" if len(diffs) >= required else f" (interim: {len(diffs)} of {required} seeds)"),
+            interim = f" (interim: {len(diffs)} of {required} seeds)" if len(diffs) < required else ""
+            candidates = fixed_seeds(runs, task) if h.against == "best fixed" else required
+            if not interim and candidates < required:  # H1's X is chosen over every fixed horizon's seeds
+                interim = f" (interim: the fixed horizons at {candidates} of {required} seeds)"
+            result |= {"mean": mean, "low": low, "high": high, "verdict": verdict(low, high, h.margin) + interim,
                        "seed_sd": float(np.std([d.mean() for d in diffs.values()], ddof=1)) if len(diffs) > 1 else None,
                        "gaze": success_rate(rows, task, "gaze", source, diffs),
                        "x": success_rate(rows, task, against, source, diffs)}
