@@ -84,6 +84,8 @@ def result_bars(summary: list[dict], path=None):
     axes[0, 0].bar(ticks[0], rates, yerr=err, capsize=4, color="tab:blue")
     for x, s in enumerate(summary):  # the spread a pooled interval hides
         seeds = s.get("per_seed", [])
+        if isinstance(seeds, str):
+            raise TypeError(f"result_bars: expected per_seed as a list of success rates, got {seeds!r}")
         axes[0, 0].scatter(np.full(len(seeds), x), seeds, s=14, color="black", zorder=3,
                            label="a training seed" if seeds and x == 0 else None)
     if any(s.get("per_seed") for s in summary):

@@ -213,9 +213,9 @@ def write_results(rows: list[dict], out: Path, study: StudyConfig, base: TrainCo
         episodes = sum(r["episodes"] for r in group)
         successes = int(round(sum(r["success_rate"] * r["episodes"] for r in group)))
         low, high = wilson(successes, episodes)
-        per_seed = "/".join(str(int(round(r["success_rate"] * r["episodes"]))) for r in group)
         summary.append({"setting": setting, "success": successes, "episodes": episodes, "low": low, "high": high,
-                        "per_seed": per_seed,
+                        "per_seed": [r["success_rate"] for r in group],
+                        "per_seed_wins": "/".join(str(int(round(r["success_rate"] * r["episodes"]))) for r in group),
                         "subgoals": float(np.mean([r["subgoals"] for r in group])),
                         "subtasks_done": float(np.mean([r["subtasks_done"] for r in group]))})
     with h5py.File(base.dataset, "r") as f:
@@ -225,7 +225,7 @@ def write_results(rows: list[dict], out: Path, study: StudyConfig, base: TrainCo
              f"goal noise {base.goal_noise}", "",
              "| setting | success | 95 % CI | per seed | sub-goals reached | sub-tasks done (physics) |",
              "|---|---|---|---|---|---|"]
-    lines += [f"| {s['setting']} | {s['success']}/{s['episodes']} | {s['low']:.2f}-{s['high']:.2f} | {s['per_seed']} | "
+    lines += [f"| {s['setting']} | {s['success']}/{s['episodes']} | {s['low']:.2f}-{s['high']:.2f} | {s['per_seed_wins']} | "
               f"{s['subgoals']:.2f} | {s['subtasks_done']:.2f} |" for s in summary]
     (out / "results.md").write_text("\n".join(lines) + "\n")
     result_bars(summary, out / "results.png")
