@@ -81,6 +81,32 @@ def test_a_collection_killed_anywhere_resumes_to_the_same_file(tmp_path):
         assert_same(recordings(out), expected)
 
 
+def test_a_run_resumes_its_own_test_set_cut_short_and_takes_a_named_one_as_it_is(
+        dataset, test_set, tmp_path, monkeypatch, caplog):
+    from gazegoal.training.config import TrainConfig, default_test_dataset
+    from gazegoal.training.data import ensure_test_dataset
+
+    monkeypatch.chdir(tmp_path)
+    own, named = tmp_path / default_test_dataset("OpenCap", 2), tmp_path / "named-test.hdf5"
+    own.parent.mkdir()
+    for path in (own, named):  # one demo of two: a collection killed after its first
+        path.write_bytes(test_set.read_bytes())
+    first = recordings(own)
+    true_boundaries = {"oracle": {"shift": 0, "count": 0}}
+    with caplog.at_level("WARNING", logger="gazegoal"):
+        ensure_test_dataset(TrainConfig(dataset=str(dataset[0]), test_demos=2), true_boundaries)
+    assert f"{default_test_dataset('OpenCap', 2)} holds 1 of its 2 demos (an interrupted collection): resuming it" \
+        in caplog.text
+    resumed = recordings(own)
+    with h5py.File(own) as f:
+        assert len(demo_keys(f)) == 2, "the run's own test set, completed"
+    assert_same({name: resumed[name] for name in first}, first)
+
+    ensure_test_dataset(TrainConfig(dataset=str(dataset[0]), test_dataset=str(named), test_demos=2), true_boundaries)
+    with h5py.File(named) as f:
+        assert len(demo_keys(f)) == 1, "a test set the user named is used as it is"
+
+
 def test_a_segmentation_killed_anywhere_keeps_the_recordings_and_runs_again(dataset, tmp_path):
     from gazegoal.cli import main
 

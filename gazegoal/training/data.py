@@ -35,24 +35,31 @@ def _check_recorded(path: Path, task: str, flag: str) -> None:
         log.warning(mismatch)
 
 
-def _collect(config: TrainConfig, path: Path, demos: int, seed: int) -> None:
+def _ensure_collected(config: TrainConfig, path: Path, demos: int, seed: int, flag: str, default: str) -> None:
+    """``path`` holds ``task`` demos: found, collected from ``seed`` when missing, and resumed when it
+    is the run's own default file cut short (a killed collection keeps the demos it finished, and the
+    seeds run in order, so the resumed file is the one an uninterrupted collection writes). A dataset
+    a user named is taken as it is."""
     from gazegoal.envs.recorder import collect
 
+    if path.exists():
+        _check_recorded(path, config.task, flag)
+        if path != Path(default) or len(demo_names(path)) >= demos:
+            return
+        log.warning("%s holds %d of its %d demos (an interrupted collection): resuming it", path,
+                    len(demo_names(path)), demos)
+    elif not path.parent.is_dir() and path != Path(default):
+        raise DatasetError(f"{flag} {path}: no such dataset, and no folder {path.parent} to collect one into")
     path.parent.mkdir(parents=True, exist_ok=True)
     # the file depends on the seeds alone, never on the workers: as many as there are cores
     collect(config.task, demos=demos, seed=seed, out=path, workers=min(config.workers, os.cpu_count() or 1),
-            action_noise=config.action_noise)
+            action_noise=config.action_noise, resume=path.exists())
 
 
 def ensure_dataset(config: TrainConfig) -> Path:
     """The run's dataset, collected (seed ``config.seed``) when it does not exist."""
     path = Path(config.dataset)
-    if path.exists():
-        _check_recorded(path, config.task, "--dataset")
-        return path
-    if not path.parent.is_dir() and path != Path(default_dataset(config.task, config.demos)):
-        raise DatasetError(f"--dataset {path}: no such dataset, and no folder {path.parent} to collect one into")
-    _collect(config, path, config.demos, config.seed)
+    _ensure_collected(config, path, config.demos, config.seed, "--dataset", default_dataset(config.task, config.demos))
     return path
 
 
@@ -105,12 +112,8 @@ def ensure_test_dataset(config: TrainConfig, segmentation: dict) -> Path:
     collected from seed :data:`~.config.TEST_SEED` when missing, never sharing a seed (a placement)
     with the training set, and segmented with the training set's segmenter parameters."""
     path = Path(config.test_dataset)
-    if path.exists():
-        _check_recorded(path, config.task, "--test-dataset")
-    elif not path.parent.is_dir() and path != Path(default_test_dataset(config.task, config.test_demos)):
-        raise DatasetError(f"--test-dataset {path}: no such dataset, and no folder {path.parent} to collect one into")
-    else:
-        _collect(config, path, config.test_demos, TEST_SEED)
+    _ensure_collected(config, path, config.test_demos, TEST_SEED, "--test-dataset",
+                      default_test_dataset(config.task, config.test_demos))
     shared = set(demo_seeds(path).values()) & set(demo_seeds(Path(config.dataset)).values())
     if shared:
         raise DatasetError(f"--test-dataset {path} shares demo seeds with --dataset {config.dataset} (seed "
