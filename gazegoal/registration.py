@@ -15,7 +15,9 @@ from .episodes import attach_goal_images, load_episodes
 from .goals import GoalSpace, check_scheme
 from .wrappers import DemoGoals, DemoStarts, LearnedGoals, SubgoalWrapper
 
-GOAL_SOURCES = ("demo", "learned")  # where sub-goals come from at test time: held-out demos or a predictor
+# where sub-goals come from at test time: held-out demos, or a predictor (learned-windows: a fixed
+# horizon's predictor with one map per window index, docs/hypotheses.md's E2)
+GOAL_SOURCES = ("demo", "learned", "learned-windows")
 
 
 def make_env(
@@ -66,5 +68,5 @@ def make_env(
         if goal_source == "demo":
             source = DemoGoals(episodes, goals, horizon, slack)
         else:
-            source = LearnedGoals(episodes, goals, horizon, slack)
+            source = LearnedGoals(episodes, goals, horizon, slack, per_window=goal_source == "learned-windows")
     return SubgoalWrapper(base, space, source)

@@ -59,6 +59,10 @@ SETTINGS |= {name: {"goals": "gaze"} for name in PERTURBATIONS}
 COPIED = {**SEGMENTER_VARIANTS, **PERTURBATIONS}
 # "all" is docs/hypotheses.md's settings; gaze-w5 (a segmenter ablation) runs only when named
 GROUPS = {"all": [n for n in SETTINGS if n not in (*PERTURBATIONS, "gaze-w5")], "dose": ["oracle", *PERTURBATIONS]}
+# the goal sources the hypotheses are tested on; another (gazegoal.registration.GOAL_SOURCES) is an
+# exploratory question of docs/hypotheses.md, its rows described on the page and never given a verdict
+SOURCES = ("demo", "learned")
+EXPLORATORY = {"learned-windows": "E2"}
 MAIN_TASKS = ("OpenCap", "WrapCandy")  # where the main comparisons (H1-H3) have MAIN_SEEDS training seeds
 MAIN_SEEDS, SEEDS = 5, 3  # docs/hypotheses.md's replication: main comparisons on MAIN_TASKS, everything else
 

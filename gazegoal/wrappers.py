@@ -14,7 +14,9 @@ pluggable goal source:
   embedding;
 * :class:`LearnedGoals`: a ridge-regression sub-goal predictor fitted on training demos (inputs:
   the achieved goal where a sub-task starts and the sub-task index; output: its sub-goal), with no
-  demo needed at test time.
+  demo needed at test time. A fixed horizon's H-step windows share one map, or with
+  ``per_window=True`` (goal source ``learned-windows``) each window index gets its own, as each
+  sub-task index does.
 
 A source of two sub-goals, as :func:`gazegoal.episodes.load_episodes` reads them from a dataset:
 
@@ -27,6 +29,8 @@ A source of two sub-goals, as :func:`gazegoal.episodes.load_episodes` reads them
     (array([3.], dtype=float32), array([9.], dtype=float32))
     >>> LearnedGoals([episode], "gaze").count
     2
+    >>> len(LearnedGoals([episode], "fixed", horizon=3).models), len(LearnedGoals([episode], "fixed", 3, per_window=True).models)
+    (1, 4)
 
 :class:`DemoStarts` gives a policy without goals the same held-out initial states as
 :class:`DemoGoals`, so every scheme is evaluated on the same placements.
@@ -128,23 +132,29 @@ class DemoGoals(GoalSource):
 
 
 class LearnedGoals(GoalSource):
-    """Predicts each sub-goal from the achieved goal where its sub-task starts (ridge regression)."""
+    """Predicts each sub-goal from the achieved goal where its sub-task starts (ridge regression),
+    one map per sub-task index; a fixed horizon's windows share one unless ``per_window``."""
 
-    def __init__(self, episodes: list[Episode], scheme: str, horizon: int = 10, slack: int = 10, ridge: float = 1e-3):
+    def __init__(self, episodes: list[Episode], scheme: str, horizon: int = 10, slack: int = 10, ridge: float = 1e-3,
+                 per_window: bool = False):
         check_scheme(scheme, horizon)
         if not episodes:
             raise ValueError("LearnedGoals: expected at least one training demo, got none")
         if slack < 0 or ridge < 0:
             raise ValueError(f"LearnedGoals: expected slack >= 0 and ridge >= 0, got {slack} and {ridge}")
         self.scheme, self.horizon, self.slack, self.ridge = scheme, horizon, slack, ridge
+        self.shared = scheme == "fixed" and not per_window  # one model applied every H steps
         inputs: dict[int, list] = {}
         outputs: dict[int, list] = {}
         lengths: dict[int, list] = {}
         for episode in episodes:
             index = goal_indices(scheme, len(episode), episode.boundaries, horizon)
-            starts = np.flatnonzero(np.r_[True, index[1:] != index[:-1]])
+            if scheme == "fixed" and not self.shared:  # the windows the source steps through at test time
+                starts = np.arange(0, len(episode), horizon)
+            else:  # where each goal begins: a fixed horizon's sliding goal, every step
+                starts = np.flatnonzero(np.r_[True, index[1:] != index[:-1]])
             for k, start in enumerate(starts):
-                key = 0 if scheme == "fixed" else k  # fixed: one model applied every H steps
+                key = 0 if self.shared else k
                 inputs.setdefault(key, []).append(episode.goals[start])
                 outputs.setdefault(key, []).append(episode.goals[index[start]])
                 lengths.setdefault(key, []).append(index[start] - start + 1)
@@ -159,7 +169,7 @@ class LearnedGoals(GoalSource):
         return np.linalg.solve(x1.T @ x1 + reg, x1.T @ y)
 
     def _key(self) -> int:
-        return 0 if self.scheme == "fixed" else min(self.index, max(self.models))
+        return 0 if self.shared else min(self.index, max(self.models))
 
     def goal(self, achieved: np.ndarray) -> np.ndarray:
         return (np.append(achieved, 1.0) @ self.models[self._key()]).astype(np.float32)

@@ -12,11 +12,11 @@ from gazegoal.study import HEADLINE, best_fixed, bootstrap, fixed_seeds, load_ep
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def simulated_run(results, setting, seed, rate, rng, episodes=20):
-    rows = [{"task": "OpenCap", "setting": setting, "goal_source": "demo", "seed": seed, "episode": i,
+def simulated_run(results, setting, seed, rate, rng, episodes=20, source="demo"):
+    rows = [{"task": "OpenCap", "setting": setting, "goal_source": source, "seed": seed, "episode": i,
              "initial_state": 1_000_000 + i, "success": bool(rng.random() < rate), "subtasks_done": 1, "steps": 100}
             for i in range(episodes)]
-    write_run(results, rows, {"task": "OpenCap", "setting": setting, "goal_source": "demo", "seed": seed,
+    write_run(results, rows, {"task": "OpenCap", "setting": setting, "goal_source": source, "seed": seed,
                               "run": f"run-{setting}-{seed}", "kept_epoch": 99, "select_success": rate,
                               "select_progress": 1.0})
 
@@ -93,6 +93,9 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
                 simulated_run(tmp_path, setting, seed, rate, rng)
     for seed in (3, 4):  # one fixed horizon at 5 seeds: H1 pairs 5, but its choice waits for the others'
         simulated_run(tmp_path, "fixed H=10", seed, 0.5, rng)
+    for seed in range(3):  # an exploratory goal source (hypotheses.md's E2)
+        for setting in ("gaze", "fixed H=10"):
+            simulated_run(tmp_path, setting, seed, 0.9, rng, source="learned-windows")
     readme = tmp_path / "project.md"
     readme.write_text(f"# A project\n\n{HEADLINE[0]}\nan old table\n{HEADLINE[1]}\n\nThe rest.\n")
     report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(tmp_path), "--readme", str(readme)]
@@ -119,6 +122,11 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
         "the grid: seeds run / planned (5 for H1-H3's settings on OpenCap, 3 for the rest), D's perturbations complete"
     assert "| MoveFlask | learned | 0/3 |" in page and "\n33 of the " in page, "5 * 3 + 3 * 3 + 3 * 3 runs evaluated"
     assert (tmp_path / "differences.png").stat().st_size and (tmp_path / "opencap-demo.png").stat().st_size
+    exploratory = page.split("## OpenCap, learned-windows goals (exploratory: E2)\n")[1].split("\n## ")[0]
+    assert "a description, not a test" in exploratory and "| gaze | " in exploratory
+    (e2,) = [line for line in exploratory.splitlines() if line.startswith("| H")]
+    assert e2.startswith("| H1 | fixed H=10 | 3 |") and e2.endswith("| (E2: none) |"), "what has run, no verdict"
+    assert "learned-windows" not in project, "an exploratory question stays out of the headline"
 
     readme.write_text("# A project without the headline's lines\n")
     result = subprocess.run(report, capture_output=True, text=True, check=False)

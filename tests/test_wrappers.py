@@ -123,7 +123,7 @@ def test_no_goals_start_from_the_held_out_demos(segmented):
     assert np.linalg.norm(fresh.unwrapped._observe()["bottle_pos"] - bottles[1]) > 1e-3
 
 
-@pytest.mark.parametrize("goals, source", [("none", "demo"), ("gaze", "demo"), ("fixed", "learned")])
+@pytest.mark.parametrize("goals, source", [("none", "demo"), ("gaze", "demo"), ("fixed", "learned-windows")])
 def test_env_checkers(segmented, goals, source):
     from gymnasium.utils.env_checker import check_env
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
@@ -197,6 +197,36 @@ def test_learned_goals_run_without_demos(segmented):
         obs, *_ = env.step(env.action_space.sample())
 
 
+def test_a_fixed_horizon_predictor_per_window_learns_where_each_window_goes():
+    """A path that bends: the H steps after a window's start move the goal by a different amount in
+    each window, which one shared linear map cannot say and one map per window index can."""
+    from gazegoal.goals import Episode
+    from gazegoal.wrappers import LearnedGoals
+
+    horizon, path = 5, np.r_[np.arange(10.0), 9 + 3 * np.arange(1.0, 11)]  # slope 1, then 3
+    episodes = [Episode(f"demo_{k}", (offset + path)[:, None].astype(np.float32), None)
+                for k, offset in enumerate([0.0, 1.0, 2.0, 4.0])]
+    unseen = 3.0 + path  # a placement between the training ones
+
+    def predicted(source):
+        source.start(seed=0)
+        goals = [source.goal(unseen[:1])]
+        for start in range(horizon, len(path), horizon):
+            goals.append(source.advance(unseen[start:start + 1]))
+        return np.concatenate(goals)
+
+    window_ends = unseen[np.minimum(np.arange(0, len(path), horizon) + horizon, len(path) - 1)]
+    per_window = LearnedGoals(episodes, "fixed", horizon, per_window=True)
+    assert sorted(per_window.models) == [0, 1, 2, 3], "one map per H-step window"
+    np.testing.assert_allclose(predicted(per_window), window_ends, atol=1e-2)
+    shared = LearnedGoals(episodes, "fixed", horizon)
+    assert len(shared.models) == 1 and np.abs(predicted(shared) - window_ends).max() > 1.0
+
+    gaze = [Episode(e.name, e.goals, np.array([0, 10, 20])) for e in episodes]  # sub-tasks: one map per index already
+    for a, b in zip(LearnedGoals(gaze, "gaze").models.values(), LearnedGoals(gaze, "gaze", per_window=True).models.values()):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_bad_wrapper_input(dataset, segmented, tmp_path):
     path, _ = dataset
     with pytest.raises(DatasetError, match="run `gazegoal segment"):
@@ -205,7 +235,7 @@ def test_bad_wrapper_input(dataset, segmented, tmp_path):
         gym.make("GazeGoal-OpenCap", goals="subgoals")
     with pytest.raises(ValueError, match="needs a dataset"):
         gym.make("GazeGoal-OpenCap", goals="gaze")
-    with pytest.raises(ValueError, match="unknown goal source"):
+    with pytest.raises(ValueError, match="unknown goal source 'oracle'; choose one of demo, learned, learned-windows"):
         gym.make("GazeGoal-OpenCap", goals="gaze", goal_source="oracle", dataset=str(segmented))
     with pytest.raises(ValueError, match="image goals need goal_source='demo'"):
         gym.make("GazeGoal-OpenCap", goals="gaze", goal_source="learned", dataset=str(segmented), goal_images="stereo")

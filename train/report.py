@@ -25,9 +25,9 @@ from gazegoal.envs.tasks import TASKS
 from gazegoal.files import write_atomic
 from gazegoal.metrics import wilson
 from gazegoal.plots import dose_response, paired_differences, result_bars
-from gazegoal.registration import GOAL_SOURCES
-from gazegoal.study import (DOSE_MARGIN, GROUPS, HEADLINE, HYPOTHESES, PERTURBATIONS, RESAMPLES, SETTINGS, best_fixed,
-                            bootstrap, fixed_seeds, load_episodes, load_runs, paired, seeds_planned, successes, verdict)
+from gazegoal.study import (DOSE_MARGIN, EXPLORATORY, GROUPS, HEADLINE, HYPOTHESES, PERTURBATIONS, RESAMPLES,
+                            SETTINGS, SOURCES, best_fixed, bootstrap, fixed_seeds, load_episodes, load_runs, paired,
+                            seeds_planned, successes, verdict)
 from gazegoal.training.config import arg, parse_config
 
 
@@ -144,7 +144,7 @@ def grid(rows: list[dict]) -> list[str]:
     lines = ["| task | goals | " + " | ".join(settings) + " | D: perturbations |", "|---" * (len(settings) + 3) + "|"]
     runs = planned = 0
     for task in TASKS:
-        for source in GOAL_SOURCES:
+        for source in SOURCES:
             seeds = {s: (len(successes(rows, task, s, source)), seeds_planned(task, s))
                      for s in [*settings, *PERTURBATIONS]}
             runs += sum(min(done, wanted) for done, wanted in seeds.values())
@@ -208,18 +208,26 @@ def main(argv: list[str] | None = None) -> int:
             table, summary = setting_table(rows, task, source)
             chart = f"{task.lower()}-{source}.png"
             result_bars(summary, page.parent / chart)
-            lines += [f"## {task}, {source} goals", "",
-                      *([learned_caveat(relpath(hypotheses, page.parent)), ""] if source == "learned" else []),
+            question = EXPLORATORY.get(source)
+            lines += [f"## {task}, {source} goals" + (f" (exploratory: {question})" if question else ""), "",
+                      *([f"{question} of [hypotheses.md]({relpath(hypotheses, page.parent)}#hypotheses): a "
+                         "description, not a test; its differences get no verdict and stay out of the headline.", ""]
+                        if question else []),
+                      *([learned_caveat(relpath(hypotheses, page.parent)), ""] if source != "demo" else []),
                       "| setting | success | 95 % CI | seeds | per seed | sub-tasks done |", "|---|---|---|---|---|---|",
                       *table, "", f"![{task} {source}]({chart})", "",
                       "| hypothesis | X | seeds paired | gaze - X | 95 % CI | sd over seeds | margin | verdict |",
                       "|---|---|---|---|---|---|---|---|"]
             for c in comparisons(rows, runs, task, source, config.resamples):
+                if question:  # only what has run, and no verdict
+                    if not c["seeds"]:
+                        continue
+                    c["verdict"] = f"({question}: none)"
                 sd = "" if c.get("seed_sd") is None else f"{c['seed_sd']:.2f}"
                 lines.append(f"| {c['name']} | {c['against']} | {c['seeds']} | {c['mean']:+.2f} | {c['low']:+.2f} to "
                              f"{c['high']:+.2f} | {sd} | {c['margin']:+.2f} | {c['verdict']} |" if c["seeds"] else
                              f"| {c['name']} | {c['against']} | 0 | | | | {c['margin']:+.2f} | not run |")
-                tested += [c] if c["seeds"] else []
+                tested += [c] if c["seeds"] and not question else []
             lines += ["", *dose_table(rows, task, source, config.resamples, page.parent)]
     lines += ["## The grid", "", "Training seeds run / planned (docs/hypotheses.md's replication) per setting; for D, "
               "the perturbations run at all their seeds.", "", *grid(rows), ""]

@@ -68,7 +68,8 @@ class TrainConfig:
     demos: int = arg(200, "demos to collect when the dataset does not exist")
     action_noise: float = arg(0.1, "DART noise of that collection (the labels stay the expert's)")
     goal_source: str = arg("learned", "where sub-goals come from at test time: demo (held-out demos) | "
-                                      "learned (a predictor fitted on the training demos)")
+                                      "learned (a predictor fitted on the training demos) | learned-windows (learned, a "
+                                      "fixed horizon given one map per window index: hypotheses.md E2)")
     goal_slack: int = arg(10, "steps a rollout may spend past a sub-goal's segment length before the next")
     seed: int = arg(0, "training seed (also the first episode seed of the evaluation)")
     epochs: int = arg(100, "training epochs (--select chooses the one kept)")
