@@ -29,7 +29,8 @@ A source of two sub-goals, as :func:`gazegoal.episodes.load_episodes` reads them
     (array([3.], dtype=float32), array([9.], dtype=float32))
     >>> LearnedGoals([episode], "gaze").count
     2
-    >>> len(LearnedGoals([episode], "fixed", horizon=3).models), len(LearnedGoals([episode], "fixed", 3, per_window=True).models)
+    >>> shared, per_window = LearnedGoals([episode], "fixed", 3), LearnedGoals([episode], "fixed", 3, per_window=True)
+    >>> len(shared.models), len(per_window.models)  # one map for every window; one per window of 3 steps
     (1, 4)
 
 :class:`DemoStarts` gives a policy without goals the same held-out initial states as
@@ -149,7 +150,7 @@ class LearnedGoals(GoalSource):
         lengths: dict[int, list] = {}
         for episode in episodes:
             index = goal_indices(scheme, len(episode), episode.boundaries, horizon)
-            if scheme == "fixed" and not self.shared:  # the windows the source steps through at test time
+            if scheme == "fixed" and per_window:  # the windows the source steps through at test time
                 starts = np.arange(0, len(episode), horizon)
             else:  # where each goal begins: a fixed horizon's sliding goal, every step
                 starts = np.flatnonzero(np.r_[True, index[1:] != index[:-1]])

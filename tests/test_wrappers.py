@@ -223,8 +223,9 @@ def test_a_fixed_horizon_predictor_per_window_learns_where_each_window_goes():
     assert len(shared.models) == 1 and np.abs(predicted(shared) - window_ends).max() > 1.0
 
     gaze = [Episode(e.name, e.goals, np.array([0, 10, 20])) for e in episodes]  # sub-tasks: one map per index already
-    for a, b in zip(LearnedGoals(gaze, "gaze").models.values(), LearnedGoals(gaze, "gaze", per_window=True).models.values()):
-        np.testing.assert_array_equal(a, b)
+    indexed = LearnedGoals(gaze, "gaze", per_window=True).models
+    for k, model in LearnedGoals(gaze, "gaze").models.items():
+        np.testing.assert_array_equal(model, indexed[k])
 
 
 def test_bad_wrapper_input(dataset, segmented, tmp_path):
