@@ -30,8 +30,8 @@ A source of two sub-goals, as :func:`gazegoal.episodes.load_episodes` reads them
     >>> LearnedGoals([episode], "gaze").count
     2
     >>> shared, per_window = LearnedGoals([episode], "fixed", 3), LearnedGoals([episode], "fixed", 3, per_window=True)
-    >>> len(shared.models), len(per_window.models)  # one map for every window; one per window of 3 steps
-    (1, 4)
+    >>> len(shared.models), len(per_window.models), per_window.count  # one map, or one per goal of 3 steps
+    (1, 3, 3)
 
 :class:`DemoStarts` gives a policy without goals the same held-out initial states as
 :class:`DemoGoals`, so every scheme is evaluated on the same placements.
@@ -150,8 +150,8 @@ class LearnedGoals(GoalSource):
         lengths: dict[int, list] = {}
         for episode in episodes:
             index = goal_indices(scheme, len(episode), episode.boundaries, horizon)
-            if scheme == "fixed" and per_window:  # the windows the source steps through at test time
-                starts = np.arange(0, len(episode), horizon)
+            if scheme == "fixed" and per_window:  # goal k is given at step kH, as the source steps through them
+                starts = horizon * np.arange(len(segment_ends(scheme, len(episode), None, horizon)))
             else:  # where each goal begins: a fixed horizon's sliding goal, every step
                 starts = np.flatnonzero(np.r_[True, index[1:] != index[:-1]])
             for k, start in enumerate(starts):

@@ -217,7 +217,9 @@ def test_a_fixed_horizon_predictor_per_window_learns_where_each_window_goes():
 
     window_ends = unseen[np.minimum(np.arange(0, len(path), horizon) + horizon, len(path) - 1)]
     per_window = LearnedGoals(episodes, "fixed", horizon, per_window=True)
-    assert sorted(per_window.models) == [0, 1, 2, 3], "one map per H-step window"
+    assert sorted(per_window.models) == [0, 1, 2, 3] and per_window.count == 4, "one map per H-step window"
+    odd = [Episode(e.name, e.goals[:16], None) for e in episodes]  # 16 steps: goals at 5, 10, 15, none from 15
+    assert len(LearnedGoals(odd, "fixed", horizon, per_window=True).models) == 3
     np.testing.assert_allclose(predicted(per_window), window_ends, atol=1e-2)
     shared = LearnedGoals(episodes, "fixed", horizon)
     assert len(shared.models) == 1 and np.abs(predicted(shared) - window_ends).max() > 1.0
