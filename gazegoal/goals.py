@@ -26,6 +26,9 @@ import numpy as np
 
 SCHEMES = ("gaze", "oracle", "fixed", "final", "none")
 GOAL_IMAGES = ("stereo", "clip")
+# where sub-goals come from at test time: held-out demos, or a predictor (learned-windows: a fixed
+# horizon's predictor with one map per window index, docs/hypotheses.md's E2)
+GOAL_SOURCES = ("demo", "learned", "learned-windows")
 
 
 @dataclass(frozen=True)

@@ -76,6 +76,9 @@ def heatmaps(grids: dict, windows, thetas, n_demos: int, title: str, path=None, 
 def result_bars(summary: list[dict], path=None):
     """Success rate per setting with its 95 % interval, each training seed's rate as a dot (when a
     summary has ``per_seed``), and (when given) mean sub-tasks done."""
+    for s in summary:
+        if isinstance(s.get("per_seed"), str):
+            raise TypeError(f"result_bars: expected per_seed as a list of success rates, got {s['per_seed']!r}")
     panels = 2 if all("subtasks_done" in s for s in summary) else 1
     fig, axes = plt.subplots(1, panels, figsize=(panels * (0.9 * len(summary) + 1.5), 3.2), squeeze=False)
     ticks = (range(len(summary)), [s["setting"] for s in summary])
@@ -84,8 +87,6 @@ def result_bars(summary: list[dict], path=None):
     axes[0, 0].bar(ticks[0], rates, yerr=err, capsize=4, color="tab:blue")
     for x, s in enumerate(summary):  # the spread a pooled interval hides
         seeds = s.get("per_seed", [])
-        if isinstance(seeds, str):
-            raise TypeError(f"result_bars: expected per_seed as a list of success rates, got {seeds!r}")
         axes[0, 0].scatter(np.full(len(seeds), x), seeds, s=14, color="black", zorder=3,
                            label="a training seed" if seeds and x == 0 else None)
     if any(s.get("per_seed") for s in summary):

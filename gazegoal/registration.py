@@ -12,12 +12,8 @@ from __future__ import annotations
 from .envs.control import DEFAULT_LOOP
 from .envs.gym_env import TaskEnv
 from .episodes import attach_goal_images, load_episodes
-from .goals import GoalSpace, check_scheme
+from .goals import GOAL_SOURCES, GoalSpace, check_scheme
 from .wrappers import DemoGoals, DemoStarts, LearnedGoals, SubgoalWrapper
-
-# where sub-goals come from at test time: held-out demos, or a predictor (learned-windows: a fixed
-# horizon's predictor with one map per window index, docs/hypotheses.md's E2)
-GOAL_SOURCES = ("demo", "learned", "learned-windows")
 
 
 def make_env(

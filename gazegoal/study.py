@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from gazegoal.files import write_csv
+from gazegoal.goals import GOAL_SOURCES
 
 EPISODE_FIELDS = ("task", "setting", "goal_source", "seed", "episode", "initial_state", "success", "subtasks_done",
                   "steps")
@@ -59,10 +60,10 @@ SETTINGS |= {name: {"goals": "gaze"} for name in PERTURBATIONS}
 COPIED = {**SEGMENTER_VARIANTS, **PERTURBATIONS}
 # "all" is docs/hypotheses.md's settings; gaze-w5 (a segmenter ablation) runs only when named
 GROUPS = {"all": [n for n in SETTINGS if n not in (*PERTURBATIONS, "gaze-w5")], "dose": ["oracle", *PERTURBATIONS]}
-# the goal sources the hypotheses are tested on; another (gazegoal.registration.GOAL_SOURCES) is an
-# exploratory question of docs/hypotheses.md, its rows described on the page and never given a verdict
-SOURCES = ("demo", "learned")
+# a goal source of an exploratory question of docs/hypotheses.md: its rows are described on the page,
+# never given a verdict; the hypotheses are tested on the other SOURCES
 EXPLORATORY = {"learned-windows": "E2"}
+SOURCES = tuple(source for source in GOAL_SOURCES if source not in EXPLORATORY)
 MAIN_TASKS = ("OpenCap", "WrapCandy")  # where the main comparisons (H1-H3) have MAIN_SEEDS training seeds
 MAIN_SEEDS, SEEDS = 5, 3  # docs/hypotheses.md's replication: main comparisons on MAIN_TASKS, everything else
 

@@ -94,7 +94,7 @@ def test_a_run_resumes_its_own_test_set_cut_short_and_takes_a_named_one_as_it_is
     first = recordings(own)
     true_boundaries = {"oracle": {"shift": 0, "count": 0}}
     with caplog.at_level("WARNING", logger="gazegoal"):
-        ensure_test_dataset(TrainConfig(dataset=str(dataset[0]), test_demos=2), true_boundaries)
+        ensure_test_dataset(TrainConfig(dataset=str(dataset[0]), test_demos=2, workers=1), true_boundaries)
     assert f"{default_test_dataset('OpenCap', 2)} holds 1 of its 2 demos (an interrupted collection): resuming it" \
         in caplog.text
     resumed = recordings(own)

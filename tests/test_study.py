@@ -93,9 +93,9 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
                 simulated_run(tmp_path, setting, seed, rate, rng)
     for seed in (3, 4):  # one fixed horizon at 5 seeds: H1 pairs 5, but its choice waits for the others'
         simulated_run(tmp_path, "fixed H=10", seed, 0.5, rng)
-    for seed in range(3):  # an exploratory goal source (hypotheses.md's E2)
-        for setting in ("gaze", "fixed H=10"):
-            simulated_run(tmp_path, setting, seed, 0.9, rng, source="learned-windows")
+    for seed in range(3):  # an exploratory goal source (hypotheses.md's E2): the same policies, other goals
+        for setting, rate in (("gaze", 0.9), ("fixed H=10", 0.5)):
+            simulated_run(tmp_path, setting, seed, rate, rng, source="learned-windows")
     readme = tmp_path / "project.md"
     readme.write_text(f"# A project\n\n{HEADLINE[0]}\nan old table\n{HEADLINE[1]}\n\nThe rest.\n")
     report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(tmp_path), "--readme", str(readme)]
@@ -137,6 +137,16 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
     result = subprocess.run(report, capture_output=True, text=True, check=False)
     assert result.returncode == 2 and "broken.csv: expected the columns" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_a_results_chart_takes_each_seeds_rate_and_refuses_the_tables_string(tmp_path):
+    from gazegoal.plots import result_bars
+
+    row = {"setting": "gaze", "success": 3, "episodes": 4, "low": 0.3, "high": 0.95, "subtasks_done": 1.5}
+    result_bars([{**row, "per_seed": [0.5, 1.0]}], tmp_path / "bars.png")
+    assert (tmp_path / "bars.png").stat().st_size
+    with pytest.raises(TypeError, match="expected per_seed as a list of success rates, got '1/2'"):
+        result_bars([{**row, "per_seed": "1/2"}])
 
 
 def test_dose_response_segmentations_are_the_true_boundaries_moved_in_the_training_and_test_sets(

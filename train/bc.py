@@ -18,7 +18,7 @@ Stages, each skipped when its output exists and matches its parameters:
    rollouts``) or the one with the best validation loss (``--select nll``);
 5. evaluate by rollouts through ``gym.make("GazeGoal-<Task>")`` on initial states the policy never
    saw (for ``--goal-source demo``, with or without goals, the test set's demos, or the
-   validation demos after ``--select nll``; fresh seeds for ``learned``); optionally save GIFs of
+   validation demos after ``--select nll``; fresh seeds for the learned sources); optionally save GIFs of
    the first ``--videos`` episodes.
 
 A run folder ``OUT/<task>-<goals>-s<seed>-<hash>/`` is one trained policy (``policy.zip``,

@@ -9,6 +9,8 @@ docs/hypotheses.md the paired difference gaze - X over the training seeds both s
 95 % interval from a two-level bootstrap (seeds, then initial states) and its verdict. A
 hypothesis whose settings have not both run is listed as not run. The paired comparisons that
 have run also replace the block between the HEADLINE lines of ``--readme`` (the project's README).
+An exploratory goal source (``gazegoal.study.EXPLORATORY``) gets its section and differences but
+no verdict, no headline row and no place in the grid.
 Nothing here trains or rolls out: the pages are a function of the committed files.
 """
 
@@ -204,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
              "end.", ""]
     tested = []
     for task in in_order({r["task"] for r in rows}, TASKS):
-        for source in dict.fromkeys(r["goal_source"] for r in rows if r["task"] == task):
+        for source in in_order({r["goal_source"] for r in rows if r["task"] == task}, (*SOURCES, *EXPLORATORY)):
             table, summary = setting_table(rows, task, source)
             chart = f"{task.lower()}-{source}.png"
             result_bars(summary, page.parent / chart)
@@ -228,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
                              f"{c['high']:+.2f} | {sd} | {c['margin']:+.2f} | {c['verdict']} |" if c["seeds"] else
                              f"| {c['name']} | {c['against']} | 0 | | | | {c['margin']:+.2f} | not run |")
                 tested += [c] if c["seeds"] and not question else []
-            lines += ["", *dose_table(rows, task, source, config.resamples, page.parent)]
+            lines += ["", *([] if question else dose_table(rows, task, source, config.resamples, page.parent))]
     lines += ["## The grid", "", "Training seeds run / planned (docs/hypotheses.md's replication) per setting; for D, "
               "the perturbations run at all their seeds.", "", *grid(rows), ""]
     if tested:

@@ -28,8 +28,7 @@ from gazegoal.envs.tasks import TASKS
 from gazegoal.dataset import VALID_FRACTION
 from gazegoal.envs.recorder import parse_size
 from gazegoal.features import CHECKPOINT_SUFFIXES, DEFAULT_PRETRAINED
-from gazegoal.goals import GOAL_IMAGES, SCHEMES, check_scheme
-from gazegoal.registration import GOAL_SOURCES
+from gazegoal.goals import GOAL_IMAGES, GOAL_SOURCES, SCHEMES, check_scheme
 
 
 SELECTIONS = ("rollouts", "nll")  # how the kept epoch is chosen (--select)

@@ -36,19 +36,22 @@ def _check_recorded(path: Path, task: str, flag: str) -> None:
 
 
 def _ensure_collected(config: TrainConfig, path: Path, demos: int, seed: int, flag: str, default: str) -> None:
-    """``path`` holds ``task`` demos: found, collected from ``seed`` when missing, and resumed when it
-    is the run's own default file cut short (a killed collection keeps the demos it finished, and the
-    seeds run in order, so the resumed file is the one an uninterrupted collection writes). A dataset
-    a user named is taken as it is."""
+    """``path`` holds ``demos`` demos of the run's task: found, collected from ``seed`` when missing,
+    and resumed from its own first seed when it is the run's default file cut short (a killed
+    collection keeps the demos it finished, and the seeds run in order, so the resumed file is the
+    one an uninterrupted collection writes). A dataset a user named is taken as it is."""
     from gazegoal.envs.recorder import collect
 
+    own = path.resolve() == Path(default).resolve()
     if path.exists():
         _check_recorded(path, config.task, flag)
-        if path != Path(default) or len(demo_names(path)) >= demos:
+        held = len(demo_names(path))
+        if not own or held >= demos:
             return
-        log.warning("%s holds %d of its %d demos (an interrupted collection): resuming it", path,
-                    len(demo_names(path)), demos)
-    elif not path.parent.is_dir() and path != Path(default):
+        log.warning("%s holds %d of its %d demos (an interrupted collection): resuming it", path, held, demos)
+        with open_dataset(path) as f:
+            seed = int(f["data"].attrs["seed"])
+    elif not path.parent.is_dir() and not own:
         raise DatasetError(f"{flag} {path}: no such dataset, and no folder {path.parent} to collect one into")
     path.parent.mkdir(parents=True, exist_ok=True)
     # the file depends on the seeds alone, never on the workers: as many as there are cores
@@ -57,7 +60,8 @@ def _ensure_collected(config: TrainConfig, path: Path, demos: int, seed: int, fl
 
 
 def ensure_dataset(config: TrainConfig) -> Path:
-    """The run's dataset, collected (seed ``config.seed``) when it does not exist."""
+    """The run's dataset, collected (seed ``config.seed``) when it does not exist or resumed when the
+    default file was cut short."""
     path = Path(config.dataset)
     _ensure_collected(config, path, config.demos, config.seed, "--dataset", default_dataset(config.task, config.demos))
     return path
@@ -109,8 +113,9 @@ def demo_seeds(path: Path) -> dict[str, int]:
 
 def ensure_test_dataset(config: TrainConfig, segmentation: dict) -> Path:
     """The test set demo goals are evaluated on after selection by rollouts: ``--test-demos`` demos
-    collected from seed :data:`~.config.TEST_SEED` when missing, never sharing a seed (a placement)
-    with the training set, and segmented with the training set's segmenter parameters."""
+    collected from seed :data:`~.config.TEST_SEED` when missing (resumed when the default file was
+    cut short), never sharing a seed (a placement) with the training set, and segmented with the
+    training set's segmenter parameters."""
     path = Path(config.test_dataset)
     _ensure_collected(config, path, config.test_demos, TEST_SEED, "--test-dataset",
                       default_test_dataset(config.task, config.test_demos))

@@ -1,6 +1,6 @@
 """Evaluating a cloned policy by rollouts through ``gym.make("GazeGoal-<Task>")`` on initial states
 it never saw: held-out demos for ``goal_source="demo"`` (with or without goals), fresh seeds for
-``learned``, in a vector env with one reset seed per episode; GIFs of the first episodes."""
+the learned sources, in a vector env with one reset seed per episode; GIFs of the first episodes."""
 
 from __future__ import annotations
 
