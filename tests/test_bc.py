@@ -77,7 +77,7 @@ def test_bc_with_stereo_image_goals(data, test_set, tmp_path):
         (["--goals", "subgoal"], "--goals/--horizon: unknown goal scheme 'subgoal'"),
         (["--goals", "fixed", "--horizon", "0"], "horizon >= 1, got 0"),
         (["--task", "OpenBox"], "--task: expected one of OpenCap, MoveFlask, WrapCandy, got 'OpenBox'"),
-        (["--goal-source", "oracle"], "--goal-source: expected one of demo, learned, got 'oracle'"),
+        (["--goal-source", "oracle"], "--goal-source: expected one of demo, learned, learned-windows, got 'oracle'"),
         (["--goal-images", "stereo"], "--goal-images: expected --goal-source demo and a goal scheme"),
         (["--goal-slack", "-1"], "--goal-slack: expected an integer >= 0, got -1"),
         (["--chunk", "0"], "--chunk: expected an integer >= 1, got 0"),
