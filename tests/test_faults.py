@@ -83,6 +83,9 @@ def test_a_collection_killed_anywhere_resumes_to_the_same_file(tmp_path):
 
 def test_a_run_resumes_its_own_test_set_cut_short_and_takes_a_named_one_as_it_is(
         dataset, test_set, tmp_path, monkeypatch, caplog):
+    from conftest import IMAGE_SIZE
+
+    from gazegoal.envs.recorder import render_dataset
     from gazegoal.training.config import TrainConfig, default_test_dataset
     from gazegoal.training.data import ensure_test_dataset
 
@@ -91,6 +94,7 @@ def test_a_run_resumes_its_own_test_set_cut_short_and_takes_a_named_one_as_it_is
     own.parent.mkdir()
     for path in (own, named):  # one demo of two: a collection killed after its first
         path.write_bytes(test_set.read_bytes())
+    render_dataset(own, IMAGE_SIZE)  # a run had rendered it (the image size is the file's, from then on)
     first = recordings(own)
     true_boundaries = {"oracle": {"shift": 0, "count": 0}}
     with caplog.at_level("WARNING", logger="gazegoal"):
@@ -100,6 +104,7 @@ def test_a_run_resumes_its_own_test_set_cut_short_and_takes_a_named_one_as_it_is
     resumed = recordings(own)
     with h5py.File(own) as f:
         assert len(demo_keys(f)) == 2, "the run's own test set, completed"
+        assert f["data/demo_1/obs/stereo_left_image"].shape[1:3] == IMAGE_SIZE[::-1], "at the file's image size"
     assert_same({name: resumed[name] for name in first}, first)
 
     ensure_test_dataset(TrainConfig(dataset=str(dataset[0]), test_dataset=str(named), test_demos=2), true_boundaries)

@@ -37,12 +37,13 @@ def _check_recorded(path: Path, task: str, flag: str) -> None:
 
 def _ensure_collected(config: TrainConfig, path: Path, demos: int, seed: int, flag: str, default: str) -> None:
     """``path`` holds ``demos`` demos of the run's task: found, collected from ``seed`` when missing,
-    and resumed from its own first seed when it is the run's default file cut short (a killed
-    collection keeps the demos it finished, and the seeds run in order, so the resumed file is the
-    one an uninterrupted collection writes). A dataset a user named is taken as it is."""
+    and resumed from its own first seed and image size when it is the run's default file cut short (a
+    killed collection keeps the demos it finished, and the seeds run in order, so the resumed file is
+    the one an uninterrupted collection writes). A dataset a user named is taken as it is."""
     from gazegoal.envs.recorder import collect
 
     own = path.resolve() == Path(default).resolve()
+    image_size = None  # states only; images are rendered from them when a run needs them
     if path.exists():
         _check_recorded(path, config.task, flag)
         held = len(demo_names(path))
@@ -51,12 +52,14 @@ def _ensure_collected(config: TrainConfig, path: Path, demos: int, seed: int, fl
         log.warning("%s holds %d of its %d demos (an interrupted collection): resuming it", path, held, demos)
         with open_dataset(path) as f:
             seed = int(f["data"].attrs["seed"])
+            image_size = json.loads(f["data"].attrs.get("image_size", "null"))  # set once its demos are rendered
     elif not path.parent.is_dir() and not own:
         raise DatasetError(f"{flag} {path}: no such dataset, and no folder {path.parent} to collect one into")
     path.parent.mkdir(parents=True, exist_ok=True)
     # the file depends on the seeds alone, never on the workers: as many as there are cores
     collect(config.task, demos=demos, seed=seed, out=path, workers=min(config.workers, os.cpu_count() or 1),
-            action_noise=config.action_noise, resume=path.exists())
+            action_noise=config.action_noise, image_size=tuple(image_size) if image_size else None,
+            resume=path.exists())
 
 
 def ensure_dataset(config: TrainConfig) -> Path:
