@@ -28,6 +28,7 @@ import numpy as np
 
 from gazegoal.files import write_csv
 from gazegoal.goals import GOAL_SOURCES
+from gazegoal.metrics import wilson
 
 EPISODE_FIELDS = ("task", "setting", "goal_source", "seed", "episode", "initial_state", "success", "subtasks_done",
                   "steps")
@@ -163,6 +164,16 @@ def successes(rows: list[dict], task: str, setting: str, goal_source: str) -> di
                                  "appears twice; one run's file per seed")
             episodes[(r["episode"], r["initial_state"])] = r["success"]
     return out
+
+
+def setting_summary(setting: str, wins: list[int], episodes: list[int], **means: float) -> dict:
+    """One setting's row of a results table and its bar (:func:`gazegoal.plots.result_bars`) from
+    each training seed's successes and episodes: the total, its 95 % Wilson interval, each seed's
+    rate (``per_seed``) and count (``per_seed_wins``, as the tables print it), and ``means`` as given."""
+    success, n = sum(wins), sum(episodes)
+    low, high = wilson(success, n)
+    return {"setting": setting, "success": success, "episodes": n, "low": low, "high": high,
+            "per_seed": [w / e for w, e in zip(wins, episodes)], "per_seed_wins": "/".join(map(str, wins)), **means}
 
 
 def paired(rows: list[dict], task: str, goal_source: str, a: str, b: str) -> dict[int, np.ndarray]:

@@ -45,11 +45,10 @@ from gazegoal.dataset import DatasetError
 from gazegoal.files import write_csv
 from gazegoal.envs.recorder import check_local_workers
 from gazegoal.episodes import usable_demos
-from gazegoal.metrics import wilson
 from gazegoal.pipeline import segment_dataset
 from gazegoal.plots import result_bars
 from gazegoal.segment import SegmenterConfig
-from gazegoal.study import COPIED, GROUPS, PERTURBATIONS, SEGMENTER_VARIANTS, SETTINGS, key, write_run
+from gazegoal.study import COPIED, GROUPS, PERTURBATIONS, SEGMENTER_VARIANTS, SETTINGS, key, setting_summary, write_run
 from gazegoal.wrappers import DemoOrder
 from gazegoal.training import TrainConfig, run
 from gazegoal.training.config import add_fields, arg, build
@@ -210,14 +209,10 @@ def write_results(rows: list[dict], out: Path, study: StudyConfig, base: TrainCo
     summary = []
     for setting in dict.fromkeys(r["setting"] for r in rows):
         group = [r for r in rows if r["setting"] == setting]
-        episodes = sum(r["episodes"] for r in group)
-        successes = int(round(sum(r["success_rate"] * r["episodes"] for r in group)))
-        low, high = wilson(successes, episodes)
-        summary.append({"setting": setting, "success": successes, "episodes": episodes, "low": low, "high": high,
-                        "per_seed": [r["success_rate"] for r in group],
-                        "per_seed_wins": "/".join(str(int(round(r["success_rate"] * r["episodes"]))) for r in group),
-                        "subgoals": float(np.mean([r["subgoals"] for r in group])),
-                        "subtasks_done": float(np.mean([r["subtasks_done"] for r in group]))})
+        summary.append(setting_summary(setting, [int(round(r["success_rate"] * r["episodes"])) for r in group],
+                                       [r["episodes"] for r in group],
+                                       subgoals=float(np.mean([r["subgoals"] for r in group])),
+                                       subtasks_done=float(np.mean([r["subtasks_done"] for r in group]))))
     with h5py.File(base.dataset, "r") as f:
         n_demos = len([k for k in f["data"] if k.startswith("demo_")])
     lines = [f"{base.task}, {n_demos} demos, {study.seeds} seed(s) x {base.eval_episodes} episodes, "

@@ -25,11 +25,10 @@ import numpy as np
 
 from gazegoal.envs.tasks import TASKS
 from gazegoal.files import write_atomic
-from gazegoal.metrics import wilson
 from gazegoal.plots import dose_response, paired_differences, result_bars
 from gazegoal.study import (DOSE_MARGIN, EXPLORATORY, GROUPS, HEADLINE, HYPOTHESES, PERTURBATIONS, RESAMPLES,
                             SETTINGS, SOURCES, best_fixed, bootstrap, fixed_seeds, load_episodes, load_runs, paired,
-                            seeds_planned, successes, verdict)
+                            seeds_planned, setting_summary, successes, verdict)
 from gazegoal.training.config import arg, parse_config
 
 
@@ -66,13 +65,11 @@ def setting_table(rows: list[dict], task: str, source: str) -> tuple[list[str], 
     for setting in in_order(ran, SETTINGS):
         mine = [r for r in rows if (r["task"], r["setting"], r["goal_source"]) == (task, setting, source)]
         by_seed = [list(seed.values()) for _, seed in sorted(successes(rows, task, setting, source).items())]
-        wins = sum(r["success"] for r in mine)
-        low, high = wilson(wins, len(mine))
-        per_seed = "/".join(str(sum(seed)) for seed in by_seed)
-        done = float(np.mean([r["subtasks_done"] for r in mine]))
-        lines.append(f"| {setting} | {wins}/{len(mine)} | {low:.2f}-{high:.2f} | {len(by_seed)} | {per_seed} | {done:.2f} |")
-        summary.append({"setting": setting, "success": wins, "episodes": len(mine), "low": low, "high": high,
-                        "subtasks_done": done, "per_seed": [float(np.mean(seed)) for seed in by_seed]})
+        s = setting_summary(setting, [sum(seed) for seed in by_seed], [len(seed) for seed in by_seed],
+                            subtasks_done=float(np.mean([r["subtasks_done"] for r in mine])))
+        lines.append(f"| {setting} | {s['success']}/{s['episodes']} | {s['low']:.2f}-{s['high']:.2f} | {len(by_seed)} "
+                     f"| {s['per_seed_wins']} | {s['subtasks_done']:.2f} |")
+        summary.append(s)
     return lines, summary
 
 
