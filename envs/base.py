@@ -27,7 +27,7 @@ from robosuite.models.arenas import TableArena
 from robosuite.models.tasks import ManipulationTask
 from robosuite.utils.observables import Observable
 
-from gazegoal.dataset import NOMINAL_FRAME  # gaze is stored in pixels of this frame
+from gazegoal.dataset import IMAGE_SIZE, NOMINAL_FRAME  # gaze is stored in pixels of NOMINAL_FRAME
 
 from .control import DEFAULT_LOOP, ControlLoop, check_loop
 
@@ -100,7 +100,7 @@ class DualArmTask(TwoArmEnv):
 
     def __init__(
         self,
-        image_size: tuple[int, int] = (320, 180),
+        image_size: tuple[int, int] = IMAGE_SIZE,
         render_images: bool = False,
         horizon: int = 600,
         seed: int | None = None,

@@ -16,7 +16,9 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from .base import GRIPPER_DIMS
+from gazegoal.dataset import IMAGE_SIZE
+
+from .base import CONTROL_FREQ, GRIPPER_DIMS
 from .control import DEFAULT_LOOP
 from .tasks import make_task
 
@@ -28,9 +30,9 @@ class TaskEnv(gym.Env):
     task's own completion checks, latched): a graded outcome where success alone is too coarse.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_FREQ}
 
-    def __init__(self, task: str = "OpenCap", image_size=(320, 180), render_mode: str | None = None,
+    def __init__(self, task: str = "OpenCap", image_size=IMAGE_SIZE, render_mode: str | None = None,
                  control_loop: str = DEFAULT_LOOP):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")

@@ -28,7 +28,7 @@ import numpy as np
 import robosuite
 from tqdm import tqdm
 
-from gazegoal.dataset import DatasetError, demo_keys, open_dataset, write_demo, writing
+from gazegoal.dataset import IMAGE_SIZE, DatasetError, demo_keys, open_dataset, write_demo, writing
 
 from .base import CONTROL_FREQ, NOMINAL_FRAME
 from .control import DEFAULT_LOOP, EXACT_LOOPS
@@ -137,7 +137,7 @@ def _worker_attempt(args) -> Attempt:
     task, seed, profile, image_size, action_noise, control_loop = args
     key = (task, image_size, control_loop)
     if key not in _WORKER_ENVS:
-        _WORKER_ENVS[key] = make_task(task, image_size=image_size or (320, 180), render_images=image_size is not None,
+        _WORKER_ENVS[key] = make_task(task, image_size=image_size or IMAGE_SIZE, render_images=image_size is not None,
                                       control_loop=control_loop)
     try:
         return run_episode(_WORKER_ENVS[key], seed, profile, images=image_size is not None, action_noise=action_noise)
@@ -248,7 +248,7 @@ def _record(out: Path, task: str, demos: int, seed: int, workers: int, image_siz
             data.attrs["total"] = 0
             data.attrs["nominal_frame"] = list(NOMINAL_FRAME)
             data.attrs["control_freq"] = CONTROL_FREQ
-            data.attrs["env_args"] = json.dumps(env_args(task, image_size or (320, 180)))
+            data.attrs["env_args"] = json.dumps(env_args(task, image_size or IMAGE_SIZE))
             f.flush()  # a file killed before its first demo is then an empty dataset, not an unreadable one
         done = demo_keys(f)
         next_seed = max((int(f["data"][k].attrs["seed"]) for k in done), default=seed - 1) + 1

@@ -32,17 +32,25 @@ from .segment import GazeSegmenter, SegmenterConfig, Segmentation
 from .wrappers import DemoGoals, DemoStarts, LearnedGoals, SubgoalWrapper
 
 __version__ = "0.1.0"
+ENV_ID = "GazeGoal-{}"  # a task's Gymnasium id
 
 __all__ = [
     "TASKS", "DatasetError", "Demo", "load_demos", "SegmenterConfig", "GazeSegmenter", "Segmentation",
     "segment_dataset", "SCHEMES", "GoalSpace", "Episode", "load_episodes", "SubgoalWrapper", "DemoGoals",
-    "LearnedGoals", "DemoStarts", "__version__",
+    "LearnedGoals", "DemoStarts", "ENV_ID", "env_id", "__version__",
 ]
 
+
+def env_id(task: str) -> str:
+    """``task``'s id for ``gym.make`` with its module named, so it works before ``import gazegoal``
+    too (and in a vector env's worker processes)."""
+    return f"gazegoal:{ENV_ID.format(task)}"
+
+
 for _spec in TASKS.values():
-    if f"GazeGoal-{_spec.name}" not in gym.registry:
+    if ENV_ID.format(_spec.name) not in gym.registry:
         gym.register(
-            f"GazeGoal-{_spec.name}",
+            ENV_ID.format(_spec.name),
             entry_point="gazegoal.registration:make_env",
             kwargs={"task": _spec.name},
             max_episode_steps=_spec.max_episode_steps,

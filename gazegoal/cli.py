@@ -11,9 +11,12 @@ from . import logs
 from .experiments import (ABLATIONS, POSITION_ONLY, SWEEP_THETA_POS, SWEEP_WINDOWS, ablate, format_table, sweep,
                           write_rows)
 from .features import DEFAULT_ENCODER, DEFAULT_PRETRAINED, ENCODERS
+from .dataset import IMAGE_SIZE
 from .files import write_csv, write_json
 from .metrics import TOLERANCE
 from .segment import BLINKS, SegmenterConfig
+
+IMAGE_SIZE_FLAG = "x".join(map(str, IMAGE_SIZE))
 
 
 def _collect(args) -> int:
@@ -201,7 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output .hdf5 path")
     p.add_argument("--workers", type=int, default=1)
     group = p.add_mutually_exclusive_group()
-    group.add_argument("--images", default="320x180", help="stereo image size WxH")
+    group.add_argument("--images", default=IMAGE_SIZE_FLAG, help="stereo image size WxH")
     group.add_argument("--no-images", action="store_true", help="record states only (render later)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted collection")
     p.add_argument("--operator", default=None,
@@ -212,7 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("render", parents=[common], help="add stereo images to a dataset by replaying its states")
     p.add_argument("dataset")
-    p.add_argument("--images", default="320x180")
+    p.add_argument("--images", default=IMAGE_SIZE_FLAG)
     p.set_defaults(func=_render)
 
     defaults = {f.name: f.default for f in fields(SegmenterConfig)}

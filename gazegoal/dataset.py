@@ -40,6 +40,7 @@ from filelock import FileLock, Timeout
 log = logging.getLogger(__name__)
 
 NOMINAL_FRAME = (1280, 720)
+IMAGE_SIZE = (320, 180)  # (width, height) of the stereo frames a collection records unless told
 VALID_FRACTION = 0.2  # the demos held out by the default split (robomimic's masks, bc.py's --valid-fraction)
 UNFINISHED = "unfinished"  # where a demo is written before it moves into data/
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .dataset import DatasetError, demo_keys, open_dataset
-from .goals import GOAL_IMAGES, Episode, boundaries_from_subtask, check_scheme, goal_frames
+from .goals import DEFAULT_HORIZON, GOAL_IMAGES, Episode, boundaries_from_subtask, check_scheme, goal_frames
 
 
 def usable_demos(path, scheme: str, task: str | None = None, names: list[str] | None = None) -> tuple[list[str], int]:
@@ -72,7 +72,8 @@ def load_episodes(path, space, scheme: str, task: str | None = None, names: list
     return episodes, skipped
 
 
-def attach_goal_images(path, episodes: list, scheme: str, kind: str, horizon: int = 10, embed=None) -> None:
+def attach_goal_images(path, episodes: list, scheme: str, kind: str, horizon: int = DEFAULT_HORIZON,
+                       embed=None) -> None:
     """Fill ``episode.images`` with the image goal of every goal frame of ``scheme``.
 
     ``kind`` is ``stereo`` (the rendered pair, channel-first) or ``clip`` (``embed`` maps

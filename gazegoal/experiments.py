@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .dataset import dataset_task, load_demos
-from .features import DEFAULT_ENCODER
+from .features import DEFAULT_ENCODER, DEFAULT_PRETRAINED
 from .files import write_csv
 from .metrics import TOLERANCE, accuracy, ground_truth, is_correct, minority
 from .operators import with_operator
@@ -95,7 +95,7 @@ def peer_boundaries(demos, config: SegmenterConfig, n_boundaries: int) -> dict[s
     return out
 
 
-def ablate(paths, config: SegmenterConfig, clip_pretrained=None, peers: bool = True,
+def ablate(paths, config: SegmenterConfig, clip_pretrained=DEFAULT_PRETRAINED, peers: bool = True,
            methods=tuple(ABLATIONS), tolerance: int = TOLERANCE, operator=None,
            encoder: str = DEFAULT_ENCODER) -> list[Row]:
     """Table I for each dataset (+ totals), with peers on the same data; ``methods`` picks the

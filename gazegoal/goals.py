@@ -29,6 +29,7 @@ GOAL_IMAGES = ("stereo", "clip")
 # where sub-goals come from at test time: held-out demos, or a predictor (learned-windows: a fixed
 # horizon's predictor with one map per window index, docs/hypotheses.md's E2)
 GOAL_SOURCES = ("demo", "learned", "learned-windows")
+DEFAULT_HORIZON = 10  # the fixed scheme's sub-goal horizon in steps, robomimic HBC's
 
 
 @dataclass(frozen=True)
@@ -78,7 +79,7 @@ class Episode:
         return len(self.goals)
 
 
-def check_scheme(scheme: str, horizon: int = 10) -> None:
+def check_scheme(scheme: str, horizon: int = DEFAULT_HORIZON) -> None:
     if scheme not in SCHEMES:
         raise ValueError(f"unknown goal scheme {scheme!r}; choose one of {', '.join(SCHEMES)}")
     if scheme == "fixed" and horizon < 1:
@@ -116,7 +117,8 @@ def perturb_boundaries(boundaries, shift: int = 0, count: int = 0) -> np.ndarray
     return edges.astype(np.int64)
 
 
-def goal_indices(scheme: str, length: int, boundaries: np.ndarray | None = None, horizon: int = 10) -> np.ndarray:
+def goal_indices(scheme: str, length: int, boundaries: np.ndarray | None = None,
+                 horizon: int = DEFAULT_HORIZON) -> np.ndarray:
     """Per step, the index of its goal frame (``none``: -1)."""
     check_scheme(scheme, horizon)
     t = np.arange(length)
@@ -135,7 +137,8 @@ def goal_indices(scheme: str, length: int, boundaries: np.ndarray | None = None,
     return boundaries[segment + 1] - 1
 
 
-def goal_frames(scheme: str, length: int, boundaries: np.ndarray | None = None, horizon: int = 10) -> np.ndarray:
+def goal_frames(scheme: str, length: int, boundaries: np.ndarray | None = None,
+                horizon: int = DEFAULT_HORIZON) -> np.ndarray:
     """Every frame that serves as a goal, in training (per-step goals) or at test time."""
     if scheme == "none":
         return np.zeros(0, dtype=np.int64)
@@ -143,7 +146,8 @@ def goal_frames(scheme: str, length: int, boundaries: np.ndarray | None = None, 
     return np.union1d(train, segment_ends(scheme, length, boundaries, horizon))
 
 
-def segment_ends(scheme: str, length: int, boundaries: np.ndarray | None = None, horizon: int = 10) -> np.ndarray:
+def segment_ends(scheme: str, length: int, boundaries: np.ndarray | None = None,
+                 horizon: int = DEFAULT_HORIZON) -> np.ndarray:
     """The goal frames a policy is given in turn at test time.
 
     For the segment schemes, the last frame of each sub-task. For ``fixed``, robomimic HBC's

@@ -9,11 +9,13 @@ placements the goal-conditioned schemes are evaluated on).
 
 from __future__ import annotations
 
+from .dataset import IMAGE_SIZE
 from .envs.control import DEFAULT_LOOP
 from .envs.gym_env import TaskEnv
 from .episodes import attach_goal_images, load_episodes
-from .goals import GOAL_SOURCES, GoalSpace, check_scheme
-from .wrappers import DemoGoals, DemoStarts, LearnedGoals, SubgoalWrapper
+from .features import DEFAULT_PRETRAINED
+from .goals import DEFAULT_HORIZON, GOAL_SOURCES, GoalSpace, check_scheme
+from .wrappers import DEFAULT_SLACK, DemoGoals, DemoStarts, LearnedGoals, SubgoalWrapper
 
 
 def make_env(
@@ -21,20 +23,20 @@ def make_env(
     goals: str = "none",
     goal_source: str = "demo",
     dataset: str | None = None,
-    horizon: int = 10,
+    horizon: int = DEFAULT_HORIZON,
     demos: list[str] | None = None,
-    image_size=(320, 180),
+    image_size=IMAGE_SIZE,
     render_mode: str | None = None,
-    slack: int = 10,
+    slack: int = DEFAULT_SLACK,
     goal_images: str | None = None,
-    clip_pretrained: str | None = None,
+    clip_pretrained: str | None = DEFAULT_PRETRAINED,
     control_loop: str = DEFAULT_LOOP,
 ):
     """A goal-conditioned task; ``demos`` picks the dataset's demos a source uses (default all).
 
-    ``goal_images`` (``stereo`` or ``clip``, with ``clip_pretrained`` an open_clip tag, a
-    checkpoint path or None for random weights) adds the goal frame's image to the observation;
-    only demo goals have frames to show. ``control_loop`` picks what runs the physics substeps
+    ``goal_images`` (``stereo`` or ``clip``, with ``clip_pretrained`` an open_clip tag, by default
+    the pretrained one the model hub serves, a checkpoint path or None for random weights) adds the
+    goal frame's image to the observation; only demo goals have frames to show. ``control_loop`` picks what runs the physics substeps
     (:mod:`gazegoal.envs.control`).
     """
     check_scheme(goals, horizon)

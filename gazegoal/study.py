@@ -48,7 +48,8 @@ SETTINGS = {
     "final": {"goals": "final"},
     "none": {"goals": "none"},
 }
-FIXED = ("fixed H=5", "fixed H=10", "fixed H=20")  # H1's candidates: the best on the validation split
+# H1's candidates, the best of which on the validation split is compared with gaze
+FIXED = tuple(name for name, fixes in SETTINGS.items() if fixes["goals"] == "fixed")
 # settings that train gaze goals on a copy of the dataset segmented their way: a segmenter variant
 # (SegmenterConfig fields that differ from bc.py's position-only default) ...
 SEGMENTER_VARIANTS = {"gaze-norefine": {"refine": False}, "gaze-w5": {"window": 5}}
@@ -133,7 +134,7 @@ def _read(path: Path) -> list[dict]:
         return list(csv.DictReader(fh))
 
 
-def load_episodes(results: Path) -> list[dict]:
+def load_episode_rows(results: Path) -> list[dict]:
     """Every episode row under ``results`` (success and counts as numbers)."""
     rows = []
     for path in sorted(Path(results).glob("*/*.csv")):

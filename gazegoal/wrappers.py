@@ -9,7 +9,7 @@ pluggable goal source:
 * :class:`DemoGoals`: reset to a held-out demo's initial state and feed that demo's sub-goal
   frames in order, advancing when the current one is reached or after its segment length plus a
   slack (the fixed scheme advances every H steps), as UVD and goal-conditioned BC evaluate;
-  With episodes carrying image goals (:func:`gazegoal.dataset.attach_goal_images`), the
+  With episodes carrying image goals (:func:`gazegoal.episodes.attach_goal_images`), the
   observation also holds ``desired_goal_image``, the current goal frame's stereo pair or CLIP
   embedding;
 * :class:`LearnedGoals`: a ridge-regression sub-goal predictor fitted on training demos (inputs:
@@ -42,7 +42,10 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from .goals import Episode, GoalSpace, check_scheme, goal_indices, segment_ends
+from .goals import DEFAULT_HORIZON, Episode, GoalSpace, check_scheme, goal_indices, segment_ends
+
+# steps a rollout may spend past a sub-goal's segment length before the next sub-goal is given
+DEFAULT_SLACK = 10
 
 
 class GoalSource:
@@ -92,7 +95,8 @@ class DemoOrder:
 class DemoGoals(GoalSource):
     """Sub-goals of held-out demos, one demo per episode in turn."""
 
-    def __init__(self, episodes: list[Episode], scheme: str, horizon: int = 10, slack: int = 10):
+    def __init__(self, episodes: list[Episode], scheme: str, horizon: int = DEFAULT_HORIZON,
+                 slack: int = DEFAULT_SLACK):
         check_scheme(scheme, horizon)
         if not episodes:
             raise ValueError("DemoGoals: expected at least one demo, got none")
@@ -136,8 +140,8 @@ class LearnedGoals(GoalSource):
     """Predicts each sub-goal from the achieved goal where its sub-task starts (ridge regression),
     one map per sub-task index; a fixed horizon's windows share one unless ``per_window``."""
 
-    def __init__(self, episodes: list[Episode], scheme: str, horizon: int = 10, slack: int = 10, ridge: float = 1e-3,
-                 per_window: bool = False):
+    def __init__(self, episodes: list[Episode], scheme: str, horizon: int = DEFAULT_HORIZON,
+                 slack: int = DEFAULT_SLACK, ridge: float = 1e-3, per_window: bool = False):
         check_scheme(scheme, horizon)
         if not episodes:
             raise ValueError("LearnedGoals: expected at least one training demo, got none")

@@ -1,3 +1,6 @@
+"""The suite's shared data: a session's OpenCap demos (collected once, with images) and the test set
+its runs are evaluated on, both small enough for two cores; MuJoCo renders through EGL."""
+
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")

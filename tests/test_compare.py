@@ -9,7 +9,7 @@ from pathlib import Path
 
 import h5py
 
-from gazegoal.study import load_episodes, load_runs
+from gazegoal.study import load_episode_rows, load_runs
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -65,7 +65,7 @@ def test_compare_trains_each_setting_on_its_own_segmentation_and_resumes(dataset
     # the study's rows: one file per run, each episode's initial state its placement's seed
     with h5py.File(test) as f:
         test_seed = int(f["data/demo_0"].attrs["seed"])
-    rows = {r["goal_source"]: r for r in load_episodes(results) if r["setting"] == "gaze-norefine"}
+    rows = {r["goal_source"]: r for r in load_episode_rows(results) if r["setting"] == "gaze-norefine"}
     assert sorted(p.name for p in (results / "OpenCap").glob("*.csv")) == sorted(
         ["runs.csv"] + [f"{s}-{source}-s0.csv" for s in ("gaze", "gaze-norefine", "none") for source in ("demo", "learned")])
     assert rows["demo"]["initial_state"] == str(test_seed), "demo goals: the test demo's collection seed"

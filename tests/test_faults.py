@@ -11,7 +11,6 @@ import sys
 
 import h5py
 import numpy as np
-import pytest
 
 from gazegoal.dataset import demo_keys
 

@@ -7,7 +7,6 @@ with it is work or raise one :class:`DatasetError` line naming the file, never a
 
 import h5py
 import numpy as np
-import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 

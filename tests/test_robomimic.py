@@ -1,7 +1,6 @@
 """A gazegoal dataset as robomimic reads it: its SequenceDataset, its dataset-info script and its
 environment metadata, on a collected file (robomimic 0.3.0, the registry's release)."""
 
-import json
 import subprocess
 import sys
 import types

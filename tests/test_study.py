@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gazegoal.study import HEADLINE, best_fixed, bootstrap, fixed_seeds, load_episodes, paired, verdict, write_run
+from gazegoal.study import (HEADLINE, best_fixed, bootstrap, fixed_seeds, load_episode_rows, paired, verdict,
+                            write_run)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -71,7 +72,7 @@ def test_settings_are_paired_by_seed_and_initial_state_and_a_mismatch_is_refused
         simulated_run(tmp_path, "gaze", seed, 1.0, rng)
         simulated_run(tmp_path, "none", seed, 0.0, rng)
     simulated_run(tmp_path, "oracle", 0, 0.5, rng)
-    rows = load_episodes(tmp_path)
+    rows = load_episode_rows(tmp_path)
     diffs = paired(rows, "OpenCap", "demo", "gaze", "none")
     assert sorted(diffs) == [0, 1, 2] and all((d == 1).all() for d in diffs.values())
     assert bootstrap(diffs, resamples=500) == (1.0, 1.0, 1.0)
@@ -80,7 +81,7 @@ def test_settings_are_paired_by_seed_and_initial_state_and_a_mismatch_is_refused
     other = tmp_path / "OpenCap" / "oracle-demo-s0.csv"
     other.write_text(other.read_text().replace("1000003", "2000003"))
     with pytest.raises(ValueError, match="seed 0: 'gaze' and 'oracle' were not evaluated on the same episodes"):
-        paired(load_episodes(tmp_path), "OpenCap", "demo", "gaze", "oracle")
+        paired(load_episode_rows(tmp_path), "OpenCap", "demo", "gaze", "oracle")
 
 
 def test_report_regenerates_the_page_from_the_files(tmp_path):

@@ -37,7 +37,6 @@ import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-import h5py
 import numpy as np
 
 from gazegoal import logs
@@ -48,13 +47,13 @@ from gazegoal.episodes import usable_demos
 from gazegoal.pipeline import segment_dataset
 from gazegoal.plots import result_bars
 from gazegoal.segment import SegmenterConfig
-from gazegoal.study import COPIED, GROUPS, PERTURBATIONS, SEGMENTER_VARIANTS, SETTINGS, key, setting_summary, write_run
+from gazegoal.study import COPIED, GROUPS, PERTURBATIONS, SEEDS, SEGMENTER_VARIANTS, SETTINGS, key, setting_summary, write_run
 from gazegoal.wrappers import DemoOrder
 from gazegoal.training import TrainConfig, run
 from gazegoal.training.config import add_fields, arg, build
 from gazegoal.training.cluster import connect, run_all
-from gazegoal.training.data import (demo_seeds, ensure_dataset, ensure_images, ensure_segmentation, ensure_test_dataset,
-                                    split, write_perturbed_oracle)
+from gazegoal.training.data import (demo_names, demo_seeds, ensure_dataset, ensure_images, ensure_segmentation,
+                                    ensure_test_dataset, split, write_perturbed_oracle)
 from gazegoal.training.rollouts import eval_env_kwargs
 from gazegoal.training.runs import evaluation_folder, run_folder
 
@@ -66,7 +65,7 @@ class StudyConfig:
     settings: str = arg("all", "comma-separated names from SETTINGS (spaces and '=' dropped: fixedH10, oracle+5), or a "
                                "group: all (docs/hypotheses.md's settings: neither gaze-w5 nor the dose-response's), "
                                "dose (oracle and its perturbations)")
-    seeds: int = arg(3, "training seeds per setting (0, 1, ...)")
+    seeds: int = arg(SEEDS, "training seeds per setting (0, 1, ...)")
     out: str = arg("", "folder of the results files; default runs/compare-<task>")
     runs: str = arg("", "folder of the bc.py runs and segmented copies; default --out")
     ray: str = arg("", "run the grid as Ray tasks, one per run: --ray (a local instance) or --ray ADDRESS (a "
@@ -213,8 +212,7 @@ def write_results(rows: list[dict], out: Path, study: StudyConfig, base: TrainCo
                                        [r["episodes"] for r in group],
                                        subgoals=float(np.mean([r["subgoals"] for r in group])),
                                        subtasks_done=float(np.mean([r["subtasks_done"] for r in group]))))
-    with h5py.File(base.dataset, "r") as f:
-        n_demos = len([k for k in f["data"] if k.startswith("demo_")])
+    n_demos = len(demo_names(Path(base.dataset)))
     lines = [f"{base.task}, {n_demos} demos, {study.seeds} seed(s) x {base.eval_episodes} episodes, "
              f"goal source {base.goal_source}, goal slack {base.goal_slack}, action chunk {base.chunk}, "
              f"goal noise {base.goal_noise}", "",

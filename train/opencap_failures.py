@@ -31,6 +31,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from gazegoal import env_id
 from gazegoal.files import write_json
 from gazegoal.training import TrainConfig
 from gazegoal.training.actor import Actor
@@ -74,7 +75,7 @@ def main():
 
     policy = load_policy(evaluation.parent / "policy.zip")
     train, valid = split(Path(config.dataset), config.valid_fraction)
-    env = gym.make("gazegoal:GazeGoal-OpenCap", **eval_env_kwargs(config, train, valid))
+    env = gym.make(env_id("OpenCap"), **eval_env_kwargs(config, train, valid))
     task = env.unwrapped.task
     gripper_dims = list(env.unwrapped.gripper_dims)
     left_gripper = gripper_dims[1]

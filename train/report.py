@@ -27,8 +27,8 @@ from gazegoal.envs.tasks import TASKS
 from gazegoal.files import write_atomic
 from gazegoal.plots import dose_response, paired_differences, result_bars
 from gazegoal.study import (DOSE_MARGIN, EXPLORATORY, GROUPS, HEADLINE, HYPOTHESES, PERTURBATIONS, RESAMPLES,
-                            SETTINGS, SOURCES, best_fixed, bootstrap, fixed_seeds, load_episodes, load_runs, paired,
-                            seeds_planned, setting_summary, successes, verdict)
+                            SETTINGS, SOURCES, best_fixed, bootstrap, fixed_seeds, load_episode_rows, load_runs,
+                            paired, seeds_planned, setting_summary, successes, verdict)
 from gazegoal.training.config import arg, parse_config
 
 
@@ -185,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     page = Path(config.page) if config.page else results / "README.md"
     hypotheses = results.parent / "hypotheses.md"
     try:
-        rows, runs = load_episodes(results), load_runs(results)
+        rows, runs = load_episode_rows(results), load_runs(results)
     except (OSError, ValueError) as exc:
         print(f"report.py: error: {exc}", file=sys.stderr)
         return 2

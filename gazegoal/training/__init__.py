@@ -8,6 +8,7 @@ that uses torch).
     policy.py    the policy (an SB3 MLP over standardised inputs) and its training loop
     actor.py     predictions to actions (action chunks, temporal ensembling)
     rollouts.py  evaluation in a vector env, videos
+    selection.py the kept checkpoint chosen by rollouts from the validation demos' placements
     run.py       run(config): the whole job
     cluster.py   runs and evaluation chunks as Ray tasks (the optional ray extra)
 

@@ -28,7 +28,8 @@ from gazegoal.envs.tasks import TASKS
 from gazegoal.dataset import VALID_FRACTION
 from gazegoal.envs.recorder import parse_size
 from gazegoal.features import CHECKPOINT_SUFFIXES, DEFAULT_PRETRAINED
-from gazegoal.goals import GOAL_IMAGES, GOAL_SOURCES, SCHEMES, check_scheme
+from gazegoal.goals import DEFAULT_HORIZON, GOAL_IMAGES, GOAL_SOURCES, SCHEMES, check_scheme
+from gazegoal.wrappers import DEFAULT_SLACK
 
 
 SELECTIONS = ("rollouts", "nll")  # how the kept epoch is chosen (--select)
@@ -61,7 +62,7 @@ class TrainConfig:
     """One goal-conditioned behaviour-cloning run: its data, goal scheme, training and evaluation."""
 
     goals: str = arg("gaze", f"goal scheme: {' | '.join(SCHEMES)}")
-    horizon: int = arg(10, "sub-goal horizon of the fixed scheme, in steps")
+    horizon: int = arg(DEFAULT_HORIZON, "sub-goal horizon of the fixed scheme, in steps")
     task: str = arg("OpenCap", f"task: {' | '.join(TASKS)}")
     dataset: str = arg("", "HDF5 dataset; default data/<task>-<demos>.hdf5 (collected when missing)")
     demos: int = arg(200, "demos to collect when the dataset does not exist")
@@ -69,7 +70,7 @@ class TrainConfig:
     goal_source: str = arg("learned", "where sub-goals come from at test time: demo (held-out demos) | "
                                       "learned (a predictor fitted on the training demos) | learned-windows (learned, a "
                                       "fixed horizon given one map per window index: hypotheses.md E2)")
-    goal_slack: int = arg(10, "steps a rollout may spend past a sub-goal's segment length before the next")
+    goal_slack: int = arg(DEFAULT_SLACK, "steps a rollout may spend past a sub-goal's segment length before the next")
     seed: int = arg(0, "training seed (also the first episode seed of the evaluation)")
     epochs: int = arg(100, "training epochs (--select chooses the one kept)")
     select: str = arg("rollouts", "how the kept epoch is chosen: rollouts (most successes, then most sub-tasks done, "

@@ -10,6 +10,9 @@ import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
+from gazegoal import env_id
+from gazegoal.envs.base import CONTROL_FREQ
+
 from .actor import Actor
 from .config import TrainConfig
 
@@ -46,7 +49,7 @@ def vector_env(task: str, env_kwargs: dict, n_envs: int) -> gym.vector.VectorEnv
     more than one, without autoreset: each episode is reset with its own seed, so episode i always
     starts from the same initial state (held-out demo i % n for demo goals) whatever the number of
     workers."""
-    make = lambda: gym.make(f"gazegoal:GazeGoal-{task}", **env_kwargs)  # noqa: E731
+    make = lambda: gym.make(env_id(task), **env_kwargs)  # noqa: E731
     manual = gym.vector.AutoresetMode.DISABLED
     if n_envs > 1:
         return gym.vector.AsyncVectorEnv([make] * n_envs, context="forkserver", autoreset_mode=manual)
@@ -106,7 +109,7 @@ def save_videos(folder: Path, config: TrainConfig, env_kwargs: dict, act: Actor)
     """GIFs of the first ``config.videos`` evaluation episodes from the left head camera."""
     from PIL import Image
 
-    env = gym.make(f"gazegoal:GazeGoal-{config.task}", render_mode="rgb_array", image_size=(240, 135), **env_kwargs)
+    env = gym.make(env_id(config.task), render_mode="rgb_array", image_size=(240, 135), **env_kwargs)
     for i in tqdm(range(config.videos), desc="videos", unit="episode"):
         obs, _ = env.reset(seed=episode_seed(config.seed, i))
         act.reset()
@@ -116,6 +119,7 @@ def save_videos(folder: Path, config: TrainConfig, env_kwargs: dict, act: Actor)
             frames.append(env.render())
             done = terminated or truncated
         outcome = "success" if info["success"] else "failure"
-        Image.fromarray(frames[0]).save(folder / f"rollout_{i}_{outcome}.gif", save_all=True, duration=100, loop=0,
+        Image.fromarray(frames[0]).save(folder / f"rollout_{i}_{outcome}.gif", save_all=True, loop=0,
+                                        duration=1000 // CONTROL_FREQ,
                                         append_images=[Image.fromarray(f) for f in frames[1:]])
     env.close()

@@ -23,6 +23,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from gazegoal import env_id
 from gazegoal.files import write_atomic, write_csv, write_json
 from gazegoal.metrics import wilson
 
@@ -76,7 +77,7 @@ def run(config: TrainConfig) -> dict | None:
 
     env_kwargs = eval_env_kwargs(config, train, valid)
     # the spaces, from the training set's demos (a test set is collected only for an evaluation)
-    probe = gym.make(f"gazegoal:GazeGoal-{config.task}", **selection_env_kwargs(config, valid))
+    probe = gym.make(env_id(config.task), **selection_env_kwargs(config, valid))
     gripper_dims = list(probe.unwrapped.gripper_dims)
     action_dim = probe.action_space.shape[0]
     policy_file = run_dir / "policy.zip"
