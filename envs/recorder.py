@@ -28,7 +28,8 @@ import numpy as np
 import robosuite
 from tqdm import tqdm
 
-from gazegoal.dataset import IMAGE_SIZE, DatasetError, demo_keys, open_dataset, write_demo, writing
+from gazegoal.dataset import (IMAGE_KEYS, IMAGE_SIZE, DatasetError, demo_keys, open_dataset, require_demos, write_demo,
+                              writing)
 
 from .base import CONTROL_FREQ, NOMINAL_FRAME
 from .control import DEFAULT_LOOP, EXACT_LOOPS
@@ -93,7 +94,7 @@ def run_episode(env, seed: int, profile: OperatorProfile, images: bool, action_n
         """What is recorded of an observation (after a forward pass: the cameras see its state)."""
         out = {f"obs/{key}": np.atleast_1d(np.asarray(obs[key], dtype=np.float32)) for key in obs_keys}
         if images:
-            out["obs/stereo_left_image"], out["obs/stereo_right_image"] = env.render_stereo()
+            out[IMAGE_KEYS[0]], out[IMAGE_KEYS[1]] = env.render_stereo()
         return out
 
     while not expert.done and len(rec["actions"]) < MAX_STEPS:
@@ -299,9 +300,7 @@ def render_dataset(path: str | Path, image_size: tuple[int, int]) -> int:
     path = Path(path)
     frames = 0
     with writing(path), open_dataset(path, "a") as f:
-        keys = demo_keys(f)
-        if not keys:
-            raise ValueError(f"{path}: the dataset holds no complete demo")
+        keys = require_demos(f, path)
         env = make_task(str(f["data"].attrs["task"]), image_size=image_size, render_images=True)
         env.reset()
         for key in tqdm(keys, desc="render", unit="demo"):

@@ -41,6 +41,7 @@ log = logging.getLogger(__name__)
 
 NOMINAL_FRAME = (1280, 720)
 IMAGE_SIZE = (320, 180)  # (width, height) of the stereo frames a collection records unless told
+IMAGE_KEYS = ("obs/stereo_left_image", "obs/stereo_right_image")  # a demo's frames, left eye then right
 VALID_FRACTION = 0.2  # the demos held out by the default split (robomimic's masks, bc.py's --valid-fraction)
 UNFINISHED = "unfinished"  # where a demo is written before it moves into data/
 
@@ -115,6 +116,24 @@ def demo_keys(f: h5py.File) -> list[str]:
     return sorted(keys, key=lambda k: int(k.split("_")[1]))
 
 
+def require_demos(f: h5py.File, path) -> list[str]:
+    """:func:`demo_keys`, refusing a file that holds none (a reader has nothing to do with it)."""
+    keys = demo_keys(f)
+    if not keys:
+        raise DatasetError(f"{path}: the dataset holds no complete demo")
+    return keys
+
+
+def action_labels(group: h5py.Group) -> str:
+    """The key of a demo's action labels: the expert's commands where the executed ones carry DART noise."""
+    return "expert_actions" if "expert_actions" in group else "actions"
+
+
+def segmented(group: h5py.Group) -> bool:
+    """Whether a demo holds a gaze segmentation the segmenter found valid."""
+    return "subtask_boundaries" in group and group["subtask_boundaries"].attrs.get("status") == "ok"
+
+
 def write_demo(f: h5py.File, index: int, demo: dict, attrs: dict) -> None:
     """Append one demo; ``demo`` maps dataset paths (``obs/gaze``) to arrays.
 
@@ -179,9 +198,7 @@ def load_demos(path: str | Path, images: bool = False, strict: bool = False) -> 
         return load_authors_folder(path, images=images, strict=strict)
     demos = []
     with open_dataset(path) as f:
-        keys = demo_keys(f)
-        if not keys:
-            raise DatasetError(f"{path}: the dataset holds no complete demo")
+        keys = require_demos(f, path)
         frame = _frame(path, f["data"].attrs.get("nominal_frame", NOMINAL_FRAME))
         for key in keys:
             group = f["data"][key]
@@ -190,13 +207,13 @@ def load_demos(path: str | Path, images: bool = False, strict: bool = False) -> 
             gaze = _gaze(path, f"data/{key}/obs/gaze", group["obs/gaze"])
             left = right = None
             if images:
-                if "obs/stereo_left_image" not in group:
+                missing = [name for name in IMAGE_KEYS if name not in group]
+                if missing:
                     raise DatasetError(
-                        f"{path}: data/{key} has no obs/stereo_left_image: features need images "
+                        f"{path}: data/{key} has no {missing[0]}: features need images "
                         f"(add them with `gazegoal render {path} --images WxH`)"
                     )
-                left = np.asarray(group["obs/stereo_left_image"])
-                right = np.asarray(group["obs/stereo_right_image"])
+                left, right = (np.asarray(group[name]) for name in IMAGE_KEYS)
             demos.append(
                 Demo(
                     name=key,

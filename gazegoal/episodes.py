@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .dataset import DatasetError, demo_keys, open_dataset
+from .dataset import IMAGE_KEYS, DatasetError, open_dataset, require_demos, segmented
 from .goals import DEFAULT_HORIZON, GOAL_IMAGES, Episode, boundaries_from_subtask, check_scheme, goal_frames
 
 
@@ -26,9 +26,7 @@ def usable_demos(path, scheme: str, task: str | None = None, names: list[str] | 
     goals starts from demo ``i % len(demos)`` of this list (:class:`~gazegoal.wrappers.DemoOrder`)."""
     path = Path(path)
     with open_dataset(path) as f:
-        keys = demo_keys(f)
-        if not keys:
-            raise DatasetError(f"{path}: the dataset holds no complete demo")
+        keys = require_demos(f, path)
         stored_task = str(f["data"].attrs.get("task", ""))
         if task is not None and stored_task != task:
             raise DatasetError(f"{path} holds {stored_task or 'unknown'} demos, not {task}")
@@ -43,7 +41,7 @@ def usable_demos(path, scheme: str, task: str | None = None, names: list[str] | 
         if missing:
             raise DatasetError(f"{path}: data/{missing[0]} has no subtask_boundaries; "
                                f"run `gazegoal segment {path}` first")
-        usable = [k for k in keys if f["data"][k]["subtask_boundaries"].attrs.get("status") == "ok"]
+        usable = [k for k in keys if segmented(f["data"][k])]
     if not usable:
         raise DatasetError(f"{path}: every demo's segmentation is invalid ({len(keys)} skipped)")
     return usable, len(keys) - len(usable)
@@ -87,13 +85,12 @@ def attach_goal_images(path, episodes: list, scheme: str, kind: str, horizon: in
     with open_dataset(path) as f:
         for episode in episodes:
             group = f["data"][episode.name]
-            missing = [k for k in ("obs/stereo_left_image", "obs/stereo_right_image") if k not in group]
+            missing = [k for k in IMAGE_KEYS if k not in group]
             if missing:
                 raise DatasetError(f"{path}: data/{episode.name} has no {missing[0]}; image goals need rendered "
                                    f"frames: run `gazegoal render {path} --images 96x54` first")
             frames = goal_frames(scheme, len(episode), episode.boundaries, horizon)
-            left, right = (np.asarray(group[k][frames.tolist()]) for k in ("obs/stereo_left_image",
-                                                                          "obs/stereo_right_image"))
+            left, right = (np.asarray(group[k][frames.tolist()]) for k in IMAGE_KEYS)
             if kind == "stereo":
                 images = np.concatenate([left, right], axis=-1).transpose(0, 3, 1, 2)
             else:

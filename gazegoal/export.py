@@ -31,13 +31,13 @@ import h5py
 import numpy as np
 from tqdm import tqdm
 
-from .dataset import DatasetError, demo_keys, open_dataset
+from .dataset import IMAGE_KEYS, DatasetError, action_labels, open_dataset, require_demos, segmented
 from .envs.tasks import TASKS
 
 CODEBASE_VERSION = "v3.0"
 QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
 SUBTASK_SOURCES = ("gaze", "oracle")
-CAMERAS = {"observation.images.head_left": "obs/stereo_left_image", "observation.images.head_right": "obs/stereo_right_image"}
+CAMERAS = dict(zip(("observation.images.head_left", "observation.images.head_right"), IMAGE_KEYS))
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
 EPISODES_PATH = "meta/episodes/chunk-000/file-000.parquet"
@@ -67,9 +67,7 @@ def _write(path: Path, partial: Path, subtasks: str) -> dict:
     import pandas as pd
 
     with open_dataset(path) as f, _Videos(partial) as videos:
-        keys = demo_keys(f)
-        if not keys:
-            raise DatasetError(f"{path}: the dataset holds no complete demo")
+        keys = require_demos(f, path)
         task = str(f["data"].attrs["task"])
         fps = videos.fps = int(f["data"].attrs["control_freq"])  # the recording rate
         first = f["data"][keys[0]]
@@ -122,13 +120,12 @@ def _write(path: Path, partial: Path, subtasks: str) -> dict:
 def _frames(path: Path, group: h5py.Group, key: str, state_keys: list[str], subtasks: str) -> dict:
     gaze = np.asarray(group["obs/gaze"], dtype=np.float32)
     valid = np.isfinite(gaze).all(axis=1)
-    labels = "expert_actions" if "expert_actions" in group else "actions"
     dones = np.asarray(group["dones"]).astype(bool)
     return {
         "observation.state": np.concatenate([np.asarray(group[f"obs/{k}"], dtype=np.float32) for k in state_keys], axis=1),
         "observation.gaze": np.where(valid[:, None], gaze, 0.0).astype(np.float32),
         "observation.gaze_valid": valid,
-        "action": np.asarray(group[labels], dtype=np.float32),
+        "action": np.asarray(group[action_labels(group)], dtype=np.float32),
         "action.executed": np.asarray(group["actions"], dtype=np.float32),
         "next.reward": np.asarray(group["rewards"], dtype=np.float32),
         "next.done": dones,
@@ -139,7 +136,7 @@ def _frames(path: Path, group: h5py.Group, key: str, state_keys: list[str], subt
 def _subtask_index(path: Path, group: h5py.Group, key: str, source: str) -> np.ndarray:
     if source == "oracle":
         return np.asarray(group["subtask"], dtype=np.int64)
-    if "subtask_boundaries" not in group or group["subtask_boundaries"].attrs.get("status") != "ok":
+    if not segmented(group):
         raise DatasetError(f"{path}: data/{key} has no valid gaze segmentation (run `gazegoal segment {path}` "
                            f"first, or export with --subtasks oracle)")
     bounds = np.asarray(group["subtask_boundaries"])

@@ -12,7 +12,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from gazegoal.dataset import DatasetError, demo_keys, open_dataset, split_demos, write_boundaries
+from gazegoal.dataset import (IMAGE_KEYS, DatasetError, action_labels, demo_keys, open_dataset, split_demos,
+                              write_boundaries)
 from gazegoal.episodes import attach_goal_images, load_episodes
 from gazegoal.goals import boundaries_from_subtask, goal_indices, perturb_boundaries
 from gazegoal.operators import preset_mismatch
@@ -138,7 +139,7 @@ def ensure_images(path: Path, size: str) -> None:
     from gazegoal.envs.recorder import parse_size, render_dataset
 
     with open_dataset(path) as f:
-        if all("obs/stereo_left_image" in f["data"][k] for k in demo_keys(f)):
+        if all(IMAGE_KEYS[0] in f["data"][k] for k in demo_keys(f)):
             return
     render_dataset(path, parse_size(size))
 
@@ -179,8 +180,7 @@ def relabel(path: Path, names: list[str], scheme: str, horizon: int, obs_space: 
                 desired.append(episode.goals[index])
                 if episode.images is not None:
                     images.append(np.stack([episode.images[i] for i in index.tolist()]))
-            labels = "expert_actions" if "expert_actions" in group else "actions"
-            demo_actions = np.asarray(group[labels], dtype=np.float32)
+            demo_actions = np.asarray(group[action_labels(group)], dtype=np.float32)
             ahead = np.minimum(np.arange(len(demo_actions))[:, None] + np.arange(chunk), len(demo_actions) - 1)
             actions.append(demo_actions[ahead].reshape(len(demo_actions), -1))
     cat = lambda xs: torch.as_tensor(np.concatenate(xs))  # noqa: E731
