@@ -27,7 +27,7 @@ from robosuite.models.arenas import TableArena
 from robosuite.models.tasks import ManipulationTask
 from robosuite.utils.observables import Observable
 
-from gazegoal.dataset import IMAGE_SIZE, NOMINAL_FRAME  # gaze is stored in pixels of NOMINAL_FRAME
+from gazegoal.dataset import IMAGE_SIZE, NOMINAL_FRAME, check_image_size  # gaze is stored in pixels of NOMINAL_FRAME
 
 from .control import DEFAULT_LOOP, ControlLoop, check_loop
 
@@ -113,10 +113,7 @@ class DualArmTask(TwoArmEnv):
                              f"got {use_object_obs!r}")
         self.control_loop = check_loop(control_loop)
         self._loop: ControlLoop | None = None
-        width, height = image_size
-        if width < 8 or height < 8:
-            raise ValueError(f"image_size must be at least 8x8 pixels, got {width}x{height}")
-        self.image_size = (int(width), int(height))
+        self.image_size = check_image_size(*image_size)
         kwargs.setdefault("robots", ["UR5e", "UR5e"])
         kwargs.setdefault("env_configuration", "parallel")
         kwargs.setdefault("controller_configs", controller_config())

@@ -35,7 +35,7 @@ class TaskEnv(gym.Env):
     def __init__(self, task: str = "OpenCap", image_size=IMAGE_SIZE, render_mode: str | None = None,
                  control_loop: str = DEFAULT_LOOP):
         if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+            raise ValueError(f"render_mode: expected None or 'rgb_array', got {render_mode!r}")
         self.task_name, self.render_mode = task, render_mode
         self.task = make_task(task, image_size=tuple(image_size), render_images=render_mode is not None,
                               control_loop=control_loop)

@@ -28,8 +28,8 @@ import numpy as np
 import robosuite
 from tqdm import tqdm
 
-from gazegoal.dataset import (IMAGE_KEYS, IMAGE_SIZE, DatasetError, demo_keys, open_dataset, require_demos, write_demo,
-                              writing)
+from gazegoal.dataset import (IMAGE_KEYS, IMAGE_SIZE, DatasetError, check_image_size, demo_keys, open_dataset,
+                              require_demos, write_demo, writing)
 
 from .base import CONTROL_FREQ, NOMINAL_FRAME
 from .control import DEFAULT_LOOP, EXACT_LOOPS
@@ -48,9 +48,7 @@ def parse_size(text: str) -> tuple[int, int]:
         width, height = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise ValueError(f"bad image size {text!r}: expected WIDTHxHEIGHT, for example 320x180") from None
-    if width < 8 or height < 8 or width > 4096 or height > 4096:
-        raise ValueError(f"bad image size {text!r}: each side must be 8..4096 pixels")
-    return width, height
+    return check_image_size(width, height)
 
 
 @dataclass

@@ -79,7 +79,7 @@ def attach_goal_images(path, episodes: list, scheme: str, kind: str, horizon: in
     Only goal frames are read or embedded: they are a few per demo for the segment schemes.
     """
     if kind not in GOAL_IMAGES:
-        raise ValueError(f"unknown image goal {kind!r}; choose one of {', '.join(GOAL_IMAGES)}")
+        raise ValueError(f"image goal: expected one of {', '.join(GOAL_IMAGES)}, got {kind!r}")
     if kind == "clip" and embed is None:
         raise ValueError("clip image goals need an embed function (gazegoal.features.ClipFeatures.embed)")
     with open_dataset(path) as f:

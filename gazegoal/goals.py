@@ -81,9 +81,9 @@ class Episode:
 
 def check_scheme(scheme: str, horizon: int = DEFAULT_HORIZON) -> None:
     if scheme not in SCHEMES:
-        raise ValueError(f"unknown goal scheme {scheme!r}; choose one of {', '.join(SCHEMES)}")
+        raise ValueError(f"goal scheme: expected one of {', '.join(SCHEMES)}, got {scheme!r}")
     if scheme == "fixed" and horizon < 1:
-        raise ValueError(f"the fixed-horizon scheme needs horizon >= 1, got {horizon}")
+        raise ValueError(f"horizon: expected >= 1 steps for the fixed scheme, got {horizon}")
 
 
 def boundaries_from_subtask(subtask: np.ndarray) -> np.ndarray:

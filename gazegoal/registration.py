@@ -36,15 +36,16 @@ def make_env(
 
     ``goal_images`` (``stereo`` or ``clip``, with ``clip_pretrained`` an open_clip tag, by default
     the pretrained one the model hub serves, a checkpoint path or None for random weights) adds the
-    goal frame's image to the observation; only demo goals have frames to show. ``control_loop`` picks what runs the physics substeps
-    (:mod:`gazegoal.envs.control`).
+    goal frame's image to the observation; only demo goals have frames to show. ``control_loop``
+    picks what runs the physics substeps (:mod:`gazegoal.envs.control`).
     """
     check_scheme(goals, horizon)
     if goal_source not in GOAL_SOURCES:
-        raise ValueError(f"unknown goal source {goal_source!r}; choose one of {', '.join(GOAL_SOURCES)}")
+        raise ValueError(f"goal_source: expected one of {', '.join(GOAL_SOURCES)}, got {goal_source!r}")
     if goal_images is not None and (goals == "none" or goal_source != "demo"):
-        raise ValueError("image goals need goal_source='demo' and a goal scheme: a learned predictor "
-                         "outputs goal vectors, not frames")
+        raise ValueError(f"goal_images={goal_images!r}: expected goal_source='demo' and a goal scheme, got "
+                         f"goal_source={goal_source!r} and goals={goals!r} (a learned predictor outputs goal "
+                         "vectors, not frames)")
     if goal_images == "clip":
         # open_clip must be imported before MuJoCo opens an EGL context (it segfaults after)
         from gazegoal.features import ClipFeatures

@@ -125,7 +125,7 @@ def prepare_gaze(gaze: np.ndarray, frame: tuple[int, int], name: str = "demo") -
     """Round and clip gaze to the frame as the released code does; returns (gaze, clipped count)."""
     gaze = np.asarray(gaze, dtype=np.float64)
     if gaze.ndim != 2 or gaze.shape[1] != 4:
-        raise ValueError(f"{name}: gaze must have shape (T, 4) [lx, ly, rx, ry], got {gaze.shape}")
+        raise ValueError(f"{name}: expected gaze of shape (T, 4) [lx, ly, rx, ry], got {gaze.shape}")
     finite = np.isfinite(gaze)
     valid = finite[:, 0] & finite[:, 1] & finite[:, 2] & finite[:, 3]  # numpy reduces a 4-wide axis slowly
     if not valid.any():

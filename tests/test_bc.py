@@ -74,8 +74,8 @@ def test_bc_with_stereo_image_goals(data, test_set, tmp_path):
 @pytest.mark.parametrize(
     "flags, message",
     [
-        (["--goals", "subgoal"], "--goals/--horizon: unknown goal scheme 'subgoal'"),
-        (["--goals", "fixed", "--horizon", "0"], "horizon >= 1, got 0"),
+        (["--goals", "subgoal"], "--goals/--horizon: goal scheme: expected one of gaze, oracle, fixed, final, none, got 'subgoal'"),
+        (["--goals", "fixed", "--horizon", "0"], "horizon: expected >= 1 steps for the fixed scheme, got 0"),
         (["--task", "OpenBox"], "--task: expected one of OpenCap, MoveFlask, WrapCandy, got 'OpenBox'"),
         (["--goal-source", "oracle"], "--goal-source: expected one of demo, learned, learned-windows, got 'oracle'"),
         (["--goal-images", "stereo"], "--goal-images: expected --goal-source demo and a goal scheme"),

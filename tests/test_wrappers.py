@@ -30,7 +30,7 @@ def test_goal_indices_per_scheme():
     np.testing.assert_array_equal(segment_ends("fixed", 25, horizon=10), [10, 20, 24])
 
 
-@pytest.mark.parametrize("scheme, horizon, message", [("nope", 10, "unknown goal scheme"), ("fixed", 0, "horizon >= 1")])
+@pytest.mark.parametrize("scheme, horizon, message", [("nope", 10, "goal scheme: expected one of"), ("fixed", 0, "expected >= 1")])
 def test_bad_scheme(scheme, horizon, message):
     with pytest.raises(ValueError, match=message):
         goal_indices(scheme, 10, horizon=horizon)
@@ -234,13 +234,13 @@ def test_bad_wrapper_input(dataset, segmented, tmp_path):
     path, _ = dataset
     with pytest.raises(DatasetError, match="run `gazegoal segment"):
         gym.make("GazeGoal-OpenCap", goals="gaze", dataset=str(path))
-    with pytest.raises(ValueError, match="unknown goal scheme"):
+    with pytest.raises(ValueError, match="goal scheme: expected one of"):
         gym.make("GazeGoal-OpenCap", goals="subgoals")
     with pytest.raises(ValueError, match="needs a dataset"):
         gym.make("GazeGoal-OpenCap", goals="gaze")
-    with pytest.raises(ValueError, match="unknown goal source 'oracle'; choose one of demo, learned, learned-windows"):
+    with pytest.raises(ValueError, match="goal_source: expected one of demo, learned, learned-windows, got 'oracle'"):
         gym.make("GazeGoal-OpenCap", goals="gaze", goal_source="oracle", dataset=str(segmented))
-    with pytest.raises(ValueError, match="image goals need goal_source='demo'"):
+    with pytest.raises(ValueError, match="expected goal_source='demo' and a goal scheme"):
         gym.make("GazeGoal-OpenCap", goals="gaze", goal_source="learned", dataset=str(segmented), goal_images="stereo")
     with pytest.raises(DatasetError, match=r"data/demo_0 has no obs/stereo_left_image.*gazegoal render"):
         unrendered = tmp_path / "unrendered.hdf5"
