@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .files import write_atomic
+
 MODEL = "ViT-B-32"
 DEFAULT_PRETRAINED = "laion2b_s34b_b79k"
 CHECKPOINT_SUFFIXES = (".pt", ".pth", ".bin", ".safetensors", ".ckpt")  # a pretrained name that is a file
@@ -138,10 +140,10 @@ class CropFeatures:
         left = self.embed(crop_images(demo.left_images, centres[:, :2], size))
         right = self.embed(crop_images(demo.right_images, centres[:, 2:], size))
         if cache:
-            cache.parent.mkdir(parents=True, exist_ok=True)
-            tmp = cache.with_suffix(".tmp.npz")
-            np.savez(tmp, left=left, right=right)
-            tmp.replace(cache)
+            def save(tmp):
+                with open(tmp, "wb") as fh:  # a file object, so numpy adds no suffix to the temporary name
+                    np.savez(fh, left=left, right=right)
+            write_atomic(cache, save)
         return left, right
 
 

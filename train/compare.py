@@ -50,7 +50,7 @@ from gazegoal.segment import SegmenterConfig
 from gazegoal.study import COPIED, GROUPS, PERTURBATIONS, SEEDS, SEGMENTER_VARIANTS, SETTINGS, key, setting_summary, write_run
 from gazegoal.wrappers import DemoOrder
 from gazegoal.training import TrainConfig, run
-from gazegoal.training.config import add_fields, arg, build
+from gazegoal.training.config import RAY_ADDRESSES, add_fields, arg, build
 from gazegoal.training.cluster import connect, run_all
 from gazegoal.training.data import (demo_names, demo_seeds, ensure_dataset, ensure_images, ensure_segmentation,
                                     ensure_test_dataset, split, write_perturbed_oracle)
@@ -69,7 +69,7 @@ class StudyConfig:
     out: str = arg("", "folder of the results files; default runs/compare-<task>")
     runs: str = arg("", "folder of the bc.py runs and segmented copies; default --out")
     ray: str = arg("", "run the grid as Ray tasks, one per run: --ray (a local instance) or --ray ADDRESS (a "
-                       "cluster: auto, HOST:6379, ray://HOST:10001); the same results as without", const="local")
+                       f"cluster: {', '.join(RAY_ADDRESSES)}); the same results as without", const="local")
     results: str = arg("", "also write every evaluated episode under this folder, one CSV per run (docs/results for "
                            "the study, which train/report.py reads)")
 

@@ -20,7 +20,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from .actor import Actor
-from .config import TrainConfig
+from .config import RAY_ADDRESSES, TrainConfig
 
 # episodes per evaluation task: long enough that starting a task's envs (a few seconds) is a small
 # part of it, short enough that two workers share a 50-episode evaluation evenly
@@ -43,7 +43,7 @@ def connect(address: str):
                 ray.init(address=address, runtime_env=runtime_env, log_to_driver=False)
         except (ConnectionError, RuntimeError, ValueError) as exc:
             raise ValueError(f"--ray {address}: cannot join a Ray cluster there ({str(exc).splitlines()[0]}); "
-                             f"expected local, auto, HOST:6379 or ray://HOST:10001") from None
+                             f"expected local or a cluster's address ({', '.join(RAY_ADDRESSES)})") from None
     return ray
 
 

@@ -31,7 +31,8 @@ from gazegoal.features import CHECKPOINT_SUFFIXES, DEFAULT_PRETRAINED
 from gazegoal.goals import DEFAULT_HORIZON, GOAL_IMAGES, GOAL_SOURCES, SCHEMES, check_scheme
 from gazegoal.wrappers import DEFAULT_SLACK
 
-
+# what --ray ADDRESS names besides "local" (a Ray instance started on this machine): a cluster
+RAY_ADDRESSES = ("auto", "HOST:6379", "ray://HOST:10001")
 SELECTIONS = ("rollouts", "nll")  # how the kept epoch is chosen (--select)
 LR_SCHEDULES = ("constant", "cosine")  # --lr-schedule
 TEST_SEED = 1_000_000  # the first seed of a test set's collection: past any training collection's
@@ -102,8 +103,8 @@ class TrainConfig:
     videos: int = arg(0, "GIFs of the first N evaluation episodes (head camera)")
     tensorboard: bool = arg(False, "log the losses to <run>/tb (needs the tensorboard package)")
     out: str = arg("runs", "folder of the run folders")
-    ray: str = arg("", "evaluate in chunks on Ray: --ray (a local instance) or --ray ADDRESS (a cluster: auto, "
-                       "HOST:6379, ray://HOST:10001); the same episodes as without", const="local")
+    ray: str = arg("", "evaluate in chunks on Ray: --ray (a local instance) or --ray ADDRESS (a cluster: "
+                       f"{', '.join(RAY_ADDRESSES)}); the same episodes as without", const="local")
     verbose: bool = arg(False, "also progress notes and robosuite's warnings on stderr")
     debug: bool = arg(False, "an error's full traceback instead of its one line")
 
