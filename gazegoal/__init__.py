@@ -21,6 +21,8 @@ made)::
     20
 """
 
+from importlib.metadata import version
+
 import gymnasium as gym
 
 from .dataset import DatasetError, Demo, load_demos
@@ -31,7 +33,7 @@ from .pipeline import segment_dataset
 from .segment import GazeSegmenter, SegmenterConfig, Segmentation
 from .wrappers import DemoGoals, DemoStarts, LearnedGoals, SubgoalWrapper
 
-__version__ = "0.1.0"
+__version__ = version("gazegoal")  # pyproject.toml's
 ENV_ID = "GazeGoal-{}"  # a task's Gymnasium id
 
 __all__ = [

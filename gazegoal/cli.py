@@ -8,6 +8,7 @@ from dataclasses import fields
 from pathlib import Path
 
 from . import logs
+from .export import SUBTASK_SOURCES
 from .experiments import (ABLATIONS, POSITION_ONLY, SWEEP_THETA_POS, SWEEP_WINDOWS, ablate, format_table, sweep,
                           write_rows)
 from .features import DEFAULT_ENCODER, DEFAULT_PRETRAINED, ENCODERS
@@ -250,7 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export", parents=[common], help="a dataset in another library's layout (LeRobot v3.0)")
     p.add_argument("dataset")
     p.add_argument("--lerobot", required=True, metavar="DIR", help="the LeRobot dataset folder to write (new or empty)")
-    p.add_argument("--subtasks", choices=("gaze", "oracle"), default="gaze",
+    p.add_argument("--subtasks", choices=SUBTASK_SOURCES, default=SUBTASK_SOURCES[0],
                    help="each frame's subtask_index from the gaze segmentation or the oracle's sub-tasks")
     p.set_defaults(func=_export)
 
