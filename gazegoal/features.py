@@ -30,6 +30,11 @@ DEFAULT_PRETRAINED = "laion2b_s34b_b79k"
 CHECKPOINT_SUFFIXES = (".pt", ".pth", ".bin", ".safetensors", ".ckpt")  # a pretrained name that is a file
 
 
+def missing_checkpoint(pretrained: str | None) -> bool:
+    """Whether ``pretrained`` names a checkpoint file (by its suffix, not an open_clip tag) that does not exist."""
+    return bool(pretrained) and Path(pretrained).suffix in CHECKPOINT_SUFFIXES and not Path(pretrained).is_file()
+
+
 def crop_centres(filtered_gaze: np.ndarray, frame: tuple[int, int], image_shape: tuple[int, int]) -> np.ndarray:
     """Filtered gaze (T, 4) in ``frame`` pixels -> integer crop centres in image pixels."""
     height, width = image_shape
@@ -158,7 +163,7 @@ class ClipFeatures(CropFeatures):
     def _load(self):
         import open_clip
 
-        if self.pretrained and Path(self.pretrained).suffix in CHECKPOINT_SUFFIXES and not Path(self.pretrained).is_file():
+        if missing_checkpoint(self.pretrained):
             raise FileNotFoundError(f"--clip-pretrained {self.pretrained}: no such checkpoint file (expected an open_clip "
                                     f"tag such as {DEFAULT_PRETRAINED}, a checkpoint file, or none)")
         model, _, preprocess = open_clip.create_model_and_transforms(MODEL, pretrained=self.pretrained)

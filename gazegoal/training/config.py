@@ -27,7 +27,7 @@ from gazegoal.envs.control import DEFAULT_LOOP, LOOPS
 from gazegoal.envs.tasks import TASKS
 from gazegoal.dataset import VALID_FRACTION
 from gazegoal.envs.recorder import parse_size
-from gazegoal.features import CHECKPOINT_SUFFIXES, DEFAULT_PRETRAINED
+from gazegoal.features import DEFAULT_PRETRAINED, missing_checkpoint
 from gazegoal.goals import DEFAULT_HORIZON, GOAL_IMAGES, GOAL_SOURCES, SCHEMES, check_scheme
 from gazegoal.wrappers import DEFAULT_SLACK
 
@@ -146,8 +146,7 @@ class TrainConfig:
             parse_size(self.image_size)
         except ValueError as exc:
             raise ValueError(f"--image-size: {exc}") from None
-        if self.goal_images == "clip" and Path(self.clip_pretrained).suffix in CHECKPOINT_SUFFIXES \
-                and not Path(self.clip_pretrained).is_file():
+        if self.goal_images == "clip" and missing_checkpoint(self.clip_pretrained):
             raise ValueError(f"--clip-pretrained: expected an open_clip tag or a checkpoint file, got "
                              f"{self.clip_pretrained!r}, which does not exist")
         for name, package, extra in (("tensorboard", "tensorboard", "tb"), ("ray", "ray", "ray")):
