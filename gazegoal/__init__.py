@@ -21,7 +21,7 @@ made)::
     20
 """
 
-from importlib.metadata import version
+from importlib import metadata as _metadata
 
 import gymnasium as gym
 
@@ -33,7 +33,7 @@ from .pipeline import segment_dataset
 from .segment import GazeSegmenter, SegmenterConfig, Segmentation
 from .wrappers import DemoGoals, DemoStarts, LearnedGoals, SubgoalWrapper
 
-__version__ = version("gazegoal")  # pyproject.toml's
+__version__ = _metadata.version("gazegoal")  # the installed metadata: pyproject.toml's at install
 ENV_ID = "GazeGoal-{}"  # a task's Gymnasium id
 
 __all__ = [
