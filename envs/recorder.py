@@ -28,8 +28,8 @@ import numpy as np
 import robosuite
 from tqdm import tqdm
 
-from gazegoal.dataset import (IMAGE_KEYS, IMAGE_SIZE, DatasetError, check_image_size, demo_keys, open_dataset,
-                              require_demos, write_demo, writing)
+from gazegoal.dataset import (IMAGE_KEYS, IMAGE_SIZE, DatasetError, DatasetInUse, check_image_size, demo_keys,
+                              open_dataset, require_demos, write_demo, writing)
 
 from .base import CONTROL_FREQ, NOMINAL_FRAME
 from .control import DEFAULT_LOOP, EXACT_LOOPS
@@ -166,9 +166,9 @@ def _set_aside_if_unreadable(out: Path) -> None:
     from: it is kept beside as ``<name>.unreadable`` and the collection starts afresh."""
     try:
         open_dataset(out).close()
+    except DatasetInUse:
+        raise
     except DatasetError as exc:
-        if "lock" in str(exc):
-            raise DatasetError(f"{out}: in use by another process (a collection or segmentation writing it)") from None
         aside = out.with_name(out.name + ".unreadable")
         os.replace(out, aside)
         log.warning("%s; kept as %s, the collection starts afresh", exc, aside)

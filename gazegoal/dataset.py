@@ -51,6 +51,10 @@ class DatasetError(ValueError):
     """A dataset that cannot be used, with the file, demo and key at fault."""
 
 
+class DatasetInUse(DatasetError):
+    """A dataset another process is writing (HDF5's file lock or :func:`writing`'s): left untouched."""
+
+
 @dataclass
 class Demo:
     """What the segmenter and the goal schemes need of one demonstration.
@@ -81,7 +85,10 @@ def open_dataset(path: str | Path, mode: str = "r") -> h5py.File:
     try:
         return h5py.File(path, mode)
     except OSError as exc:
-        raise DatasetError(f"{path}: not a readable HDF5 file ({str(exc).splitlines()[0]})") from None
+        reason = str(exc).splitlines()[0]
+        if "unable to lock file" in reason:  # HDF5's own lock: a writer has the file open
+            raise DatasetInUse(f"{path}: in use by another process writing it ({reason})") from None
+        raise DatasetError(f"{path}: not a readable HDF5 file ({reason})") from None
 
 
 @contextmanager
@@ -100,7 +107,7 @@ def writing(path: str | Path, create: bool = False):
     try:
         lock.acquire(timeout=0)
     except Timeout:
-        raise DatasetError(f"{path}: in use by another process writing it (a collection, segmentation or "
+        raise DatasetInUse(f"{path}: in use by another process writing it (a collection, segmentation or "
                            f"render); run this once it has finished") from None
     try:
         yield

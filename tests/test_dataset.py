@@ -93,3 +93,24 @@ def test_a_second_writer_is_refused_where_hdf5_locking_is_off(dataset, tmp_path)
             assert result.returncode == 2 and "in use by another process writing it" in result.stderr, argv
             assert len(result.stderr.strip().splitlines()) == 1 and copy.read_bytes() == before, argv
     assert not (tmp_path / "copy.hdf5.unreadable").exists()
+
+
+def test_a_file_hdf5_holds_for_a_writer_is_refused_not_set_aside(dataset, tmp_path):
+    """With HDF5's own locking on, a file a writer holds open cannot be read; a resumed collection
+    must name it as in use and leave it where it is, not take it for unreadable and start afresh."""
+    path, _ = dataset
+    copy = tmp_path / "held.hdf5"
+    copy.write_bytes(path.read_bytes())
+    holder = subprocess.Popen([sys.executable, "-c", f"import h5py, time; f = h5py.File({str(copy)!r}, 'a'); "
+                               "print('open', flush=True); time.sleep(300)"], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "open"
+        result = subprocess.run([sys.executable, "-m", "gazegoal.cli", "collect", "--demos", "3", "--seed", "3",
+                                 "--out", str(copy), "--resume", "--no-images"], capture_output=True, text=True,
+                                timeout=300)
+    finally:
+        holder.kill()
+        holder.wait()
+    assert result.returncode == 2 and "in use by another process writing it" in result.stderr, result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert copy.exists() and not (tmp_path / "held.hdf5.unreadable").exists()
