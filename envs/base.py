@@ -41,7 +41,10 @@ EYE_BASELINE = 0.065
 # finger links stop it at about 6 cm between the pads. The Panda parallel-jaw gripper closes fully
 # and opens to 8 cm, enough for the bottle.
 GRIPPER = "PandaGripper"
-GRIPPER_DIMS = (6, 13)  # per arm the action is 3 position deltas, 3 axis-angle deltas, 1 gripper
+# per arm the action is 3 position deltas, 3 axis-angle deltas, 1 gripper; the arms in robot order
+ARM_ACTION = 7
+GRIPPER_DIMS = (ARM_ACTION - 1, 2 * ARM_ACTION - 1)
+POSITION_DIMS = np.r_[0:3, ARM_ACTION:ARM_ACTION + 3]
 # attributes of a geom drawn but not simulated (no contacts, no mass): a task's objects look finer
 # than the plain shapes that collide
 VISUAL = 'contype="0" conaffinity="0" group="1" mass="0"'

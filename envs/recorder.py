@@ -31,7 +31,7 @@ from tqdm import tqdm
 from gazegoal.dataset import (IMAGE_KEYS, IMAGE_SIZE, DatasetError, DatasetInUse, check_image_size, demo_keys,
                               open_dataset, require_demos, write_demo, writing)
 
-from .base import CONTROL_FREQ, NOMINAL_FRAME
+from .base import CONTROL_FREQ, NOMINAL_FRAME, POSITION_DIMS
 from .control import DEFAULT_LOOP, EXACT_LOOPS
 from .expert import Expert
 from .oracle import GazeOracle, OperatorProfile, operator_profile
@@ -58,9 +58,6 @@ class Attempt:
     reason: str = ""
     data: dict | None = None
     model_file: str = ""
-
-
-POSITION_DIMS = np.r_[0:3, 7:10]  # per arm: the position deltas
 
 
 def start_demo(env, seed: int, profile: OperatorProfile) -> tuple[GazeOracle, list]:
@@ -108,7 +105,7 @@ def run_episode(env, seed: int, profile: OperatorProfile, images: bool, action_n
         rec["obs/gaze"].append(gaze)
         executed = action.copy()
         if action_noise > 0:
-            executed[POSITION_DIMS] = np.clip(executed[POSITION_DIMS] + noise_rng.normal(0, action_noise, 6), -1, 1)
+            executed[POSITION_DIMS] = np.clip(executed[POSITION_DIMS] + noise_rng.normal(0, action_noise, len(POSITION_DIMS)), -1, 1)
         obs, reward, _, _ = env.step(executed)
         rec["actions"].append(executed)
         rec["expert_actions"].append(action.astype(np.float32))
