@@ -105,7 +105,8 @@ def run_episode(env, seed: int, profile: OperatorProfile, images: bool, action_n
         rec["obs/gaze"].append(gaze)
         executed = action.copy()
         if action_noise > 0:
-            executed[POSITION_DIMS] = np.clip(executed[POSITION_DIMS] + noise_rng.normal(0, action_noise, len(POSITION_DIMS)), -1, 1)
+            noise = noise_rng.normal(0, action_noise, len(POSITION_DIMS))
+            executed[POSITION_DIMS] = np.clip(executed[POSITION_DIMS] + noise, -1, 1)
         obs, reward, _, _ = env.step(executed)
         rec["actions"].append(executed)
         rec["expert_actions"].append(action.astype(np.float32))

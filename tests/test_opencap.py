@@ -343,7 +343,8 @@ def test_registered_with_robosuite():
 
 
 def test_action_noise_executes_perturbed_commands_and_keeps_clean_labels(env):
-    from gazegoal.envs.recorder import POSITION_DIMS, run_episode
+    from gazegoal.envs.base import POSITION_DIMS
+    from gazegoal.envs.recorder import run_episode
 
     attempt = run_episode(env, 1, operator_profile("literature"), images=False, action_noise=0.1)
     assert attempt.success, "the expert recovers from the perturbations it is given"
