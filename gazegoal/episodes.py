@@ -88,7 +88,7 @@ def attach_goal_images(path, episodes: list, scheme: str, kind: str, horizon: in
             missing = [k for k in IMAGE_KEYS if k not in group]
             if missing:
                 raise DatasetError(f"{path}: data/{episode.name} has no {missing[0]}; image goals need rendered "
-                                   f"frames: run `gazegoal render {path} --images 96x54` first")
+                                   f"frames: run `gazegoal render {path} --images WxH` first")
             frames = goal_frames(scheme, len(episode), episode.boundaries, horizon)
             left, right = (np.asarray(group[k][frames.tolist()]) for k in IMAGE_KEYS)
             if kind == "stereo":
