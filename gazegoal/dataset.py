@@ -86,7 +86,7 @@ def open_dataset(path: str | Path, mode: str = "r") -> h5py.File:
         return h5py.File(path, mode)
     except OSError as exc:
         reason = str(exc).splitlines()[0]
-        if "unable to lock file" in reason:  # HDF5's own lock: a writer has the file open
+        if "unable to lock file" in reason.lower():  # HDF5's own lock: a writer has the file open
             raise DatasetInUse(f"{path}: in use by another process writing it ({reason})") from None
         raise DatasetError(f"{path}: not a readable HDF5 file ({reason})") from None
 
