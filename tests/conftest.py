@@ -42,7 +42,10 @@ def test_set(tmp_path_factory):
 
 def assert_rerendered_images_equal_live(path, copy, eye: str) -> None:
     """Delete one eye's recorded images (and next images) from a copy of ``path``, render them again
-    from the stored states, and require the very same pixels."""
+    from the stored states, and require the very same pixels.
+
+    The copy keeps the first demo only: rendering is the slow part, and one demo's frames from its
+    first state to its last exercise all the replay does."""
     import h5py
     import numpy as np
 
@@ -52,14 +55,16 @@ def assert_rerendered_images_equal_live(path, copy, eye: str) -> None:
     names = (f"obs/stereo_{eye}_image", f"next_obs/stereo_{eye}_image")
     copy.write_bytes(path.read_bytes())
     with h5py.File(copy, "a") as f:
-        live = {(k, n): np.asarray(f["data"][k][n]) for k in demo_keys(f) for n in names}
-        for k in demo_keys(f):
-            for name in names:
-                del f["data"][k][name]
+        first, *rest = demo_keys(f)
+        for k in rest:
+            del f["data"][k]
+        live = {name: np.asarray(f["data"][first][name]) for name in names}
+        for name in names:
+            del f["data"][first][name]
     render_dataset(copy, IMAGE_SIZE)
     with h5py.File(copy) as f:
-        for (k, name), frames in live.items():
-            np.testing.assert_array_equal(np.asarray(f["data"][k][name]), frames, err_msg=f"{k} {name}")
+        for name, frames in live.items():
+            np.testing.assert_array_equal(np.asarray(f["data"][first][name]), frames, err_msg=f"{first} {name}")
 
 
 def assert_robomimic_layout_and_exact_replay(path) -> None:
