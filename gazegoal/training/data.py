@@ -47,13 +47,13 @@ def _ensure_collected(config: TrainConfig, path: Path, demos: int, seed: int, fl
     image_size = None  # states only; images are rendered from them when a run needs them
     if path.exists():
         _check_recorded(path, config.task, flag)
-        held = len(demo_names(path))
-        if not own or held >= demos:
-            return
-        log.warning("%s holds %d of its %d demos (an interrupted collection): resuming it", path, held, demos)
         with open_dataset(path) as f:
+            held = len(demo_keys(f))
+            if not own or held >= demos:
+                return
             seed = int(f["data"].attrs["seed"])
             image_size = json.loads(f["data"].attrs.get("image_size", "null"))  # set once its demos are rendered
+        log.warning("%s holds %d of its %d demos (an interrupted collection): resuming it", path, held, demos)
     elif not path.parent.is_dir() and not own:
         raise DatasetError(f"{flag} {path}: no such dataset, and no folder {path.parent} to collect one into")
     path.parent.mkdir(parents=True, exist_ok=True)
