@@ -130,9 +130,10 @@ def paired_differences(rows: list[dict], path=None):
     return _save(fig, path)
 
 
-def dose_response(points: list[dict], path=None):
+def dose_response(points: list[dict], margin: float, path=None):
     """Success against the shift of the true boundaries (``points``: label, shift or None, mean,
-    low, high of X - oracle); unshifted perturbations (a boundary missing or extra) to the right."""
+    low, high of X - oracle); unshifted perturbations (a boundary missing or extra) to the right,
+    and the loss a perturbation may cost and still count as tolerated (``margin``) dashed."""
     shifted = sorted((p for p in points if p["shift"] is not None), key=lambda p: p["shift"])
     other = [p for p in points if p["shift"] is None]
     fig, ax = plt.subplots(figsize=(6.5, 3.2))
@@ -142,6 +143,8 @@ def dose_response(points: list[dict], path=None):
     err = [means - [p["low"] for p in ordered], [p["high"] for p in ordered] - means]
     ax.errorbar(xs, means, yerr=err, fmt="o-" if not other else "o", capsize=3, color="tab:blue")
     ax.axhline(0, color="grey", lw=0.8)
+    ax.axhline(margin, color="tab:red", lw=0.8, ls="--", label=f"tolerated above {margin:+.2f}")
+    ax.legend(loc="lower left", fontsize=8, frameon=False)
     ax.set_xticks(xs, [f"{p['shift']:+d}" if p["shift"] is not None else p["label"] for p in ordered], fontsize=8)
     ax.set_xlabel("boundaries moved by k steps (later when > 0)")
     ax.set_ylabel("success, X - oracle (95 % CI)")

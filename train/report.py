@@ -88,7 +88,7 @@ def dose_table(rows: list[dict], task: str, source: str, resamples: int, folder:
     for p in points:
         p["tolerated"] = verdict(p["low"], p["high"], DOSE_MARGIN) == "supported"
     chart = f"{task.lower()}-{source}-dose.png"
-    dose_response(points, folder / chart)
+    dose_response(points, DOSE_MARGIN, folder / chart)
 
     def largest(direction: int) -> str:
         shifts = [p for p in points if p["shift"] is not None and p["shift"] * direction > 0]
