@@ -25,13 +25,13 @@ from .config import TEST_SEED, TrainConfig, default_dataset, default_test_datase
 log = logging.getLogger(__name__)
 
 
-def _check_recorded(path: Path, task: str, flag: str) -> None:
-    """A found dataset holds ``task`` demos; a warning when another operator recorded them."""
-    with open_dataset(path) as f:
-        found = str(f["data"].attrs.get("task", ""))
-        if found != task:
-            raise DatasetError(f"{flag} {path} holds {found or 'unknown'} demos, not --task {task}")
-        mismatch = preset_mismatch(f, path)
+def _check_recorded(f, path: Path, task: str, flag: str) -> None:
+    """A found dataset (``f``, open, read from ``path``) holds ``task`` demos; a warning when another
+    operator recorded them."""
+    found = str(f["data"].attrs.get("task", ""))
+    if found != task:
+        raise DatasetError(f"{flag} {path} holds {found or 'unknown'} demos, not --task {task}")
+    mismatch = preset_mismatch(f, path)
     if mismatch:
         log.warning(mismatch)
 
@@ -46,8 +46,8 @@ def _ensure_collected(config: TrainConfig, path: Path, demos: int, seed: int, fl
     own = path.resolve() == Path(default).resolve()
     image_size = None  # states only; images are rendered from them when a run needs them
     if path.exists():
-        _check_recorded(path, config.task, flag)
         with open_dataset(path) as f:
+            _check_recorded(f, path, config.task, flag)
             held = len(demo_keys(f))
             if not own or held >= demos:
                 return
