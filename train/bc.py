@@ -31,7 +31,6 @@ The stages are library code: :mod:`gazegoal.training`.
 
 from __future__ import annotations
 
-import os
 import sys
 
 from gazegoal import logs
@@ -58,5 +57,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    os.environ.setdefault("MUJOCO_GL", "egl")
     sys.exit(main())

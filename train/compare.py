@@ -31,7 +31,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import shutil
 import sys
 from dataclasses import dataclass, replace
@@ -226,5 +225,4 @@ def write_results(rows: list[dict], out: Path, study: StudyConfig, base: TrainCo
 
 
 if __name__ == "__main__":
-    os.environ.setdefault("MUJOCO_GL", "egl")
     sys.exit(main())

@@ -34,7 +34,7 @@ def connect(address: str):
     except ImportError:
         raise ValueError("--ray: needs the ray package: pip install -e '.[ray]'") from None
     if not ray.is_initialized():
-        # MuJoCo renders headless in the workers as here
+        # the workers render with the backend robosuite settled on here at import (egl, unless osmesa or glx was asked)
         runtime_env = {"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}}
         try:
             if address == "local":
