@@ -172,3 +172,22 @@ def test_dose_response_segmentations_are_the_true_boundaries_moved_in_the_traini
                 stored = group["subtask_boundaries"]
                 assert stored.attrs["status"] == "ok"
                 assert stored[()].tolist() == [0, *(truth[1:-1] + 5).tolist(), truth[-1]], (path.name, name)
+
+
+def test_the_dose_responses_zero_shift_is_the_oracle(dataset, tmp_path):
+    """D's k = 0 is the "oracle" setting's runs: unperturbed, the dose-response's path (gaze goals on
+    stored boundaries) gives every demo the goals the oracle scheme derives from the sub-task labels."""
+    from gazegoal.envs.tasks import TASKS
+    from gazegoal.episodes import load_episodes
+    from gazegoal.goals import GoalSpace
+    from gazegoal.training.data import write_perturbed_oracle
+
+    data = tmp_path / "opencap.hdf5"
+    data.write_bytes(dataset[0].read_bytes())
+    write_perturbed_oracle(data, shift=0)
+    space = GoalSpace.from_spec(TASKS["OpenCap"].cls.goal_spec)
+    (oracle, _), (unmoved, skipped) = load_episodes(data, space, "oracle"), load_episodes(data, space, "gaze")
+    assert skipped == 0 and [e.name for e in unmoved] == [e.name for e in oracle]
+    for ours, theirs in zip(unmoved, oracle):
+        np.testing.assert_array_equal(ours.boundaries, theirs.boundaries)
+        np.testing.assert_array_equal(ours.goals, theirs.goals)
