@@ -88,7 +88,7 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
     rng = np.random.default_rng(2)
     for seed in range(5):
         for setting, rate in (("gaze", 0.9), ("none", 0.1), ("fixed H=5", 0.4), ("fixed H=10", 0.5),
-                              ("fixed H=20", 0.3), ("oracle", 1.0), ("oracle +5", 1.0), ("oracle +20", 0.2),
+                              ("fixed H=20", 0.3), ("oracle", 1.0), ("oracle +5", 0.2), ("oracle +20", 1.0),
                               ("oracle -2", 1.0)):
             if seed < 3 or setting in ("gaze", "none"):  # H2 at its 5 seeds, the rest at 3
                 simulated_run(tmp_path, setting, seed, rate, rng)
@@ -116,8 +116,9 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
     assert "| 5 |" in h2 and h2.endswith("| supported |")
     assert "| H5 | final | 0 |" in page and "not run" in page
     dose = {line.split(" | ")[0][2:]: line for line in page.splitlines() if line.startswith(("| +", "| -"))}
-    assert sorted(dose) == ["+20", "+5", "-2"] and dose["+20"].endswith("| no |"), "a 20-step error is not tolerated"
-    assert "earlier: 2 steps (1 shifts run), later: 5 steps (2 shifts run)." in page
+    assert sorted(dose) == ["+20", "+5", "-2"] and dose["+5"].endswith("| no |") and dose["+20"].endswith("| yes |")
+    assert "earlier: 2 steps (1 shifts run), later: 20 steps (2 shifts run; not monotone: +5 not tolerated)." in page, \
+        "the rule's largest tolerated shift, and a smaller one it does not tolerate"
     assert (tmp_path / "opencap-demo-dose.png").stat().st_size
     assert "| OpenCap | demo | 5/5 | 0/3 | 3/5 | 3/5 | 5/5 | 3/5 | 0/3 | 5/5 | 3/10 |" in page, \
         "the grid: seeds run / planned (5 for H1-H3's settings on OpenCap, 3 for the rest), D's perturbations complete"

@@ -94,7 +94,10 @@ def dose_table(rows: list[dict], task: str, source: str, resamples: int, folder:
         shifts = [p for p in points if p["shift"] is not None and p["shift"] * direction > 0]
         if not shifts:
             return "not run"
-        return f"{max((abs(p['shift']) for p in shifts if p['tolerated']), default=0)} steps ({len(shifts)} shifts run)"
+        k = max((abs(p["shift"]) for p in shifts if p["tolerated"]), default=0)
+        # the rule takes the largest k; a smaller shift that fails it says the curve is not monotone
+        smaller = [p["label"] for p in shifts if abs(p["shift"]) < k and not p["tolerated"]]
+        return f"{k} steps ({len(shifts)} shifts run" + (f"; not monotone: {', '.join(smaller)} not tolerated)" if smaller else ")")
     return ["| D: perturbation | seeds paired | X - oracle | 95 % CI | tolerated (above " f"{DOSE_MARGIN:+.2f}) |",
             "|---|---|---|---|---|",
             *[f"| {p['label']} | {p['seeds']} | {p['mean']:+.2f} | {p['low']:+.2f} to {p['high']:+.2f} | "
