@@ -177,7 +177,8 @@ def test_dose_response_segmentations_are_the_true_boundaries_moved_in_the_traini
 
 def test_the_dose_responses_zero_shift_is_the_oracle(dataset, tmp_path):
     """D's k = 0 is the "oracle" setting's runs: unperturbed, the dose-response's path (gaze goals on
-    stored boundaries) gives every demo the goals the oracle scheme derives from the sub-task labels."""
+    stored boundaries) gives every demo, frame for frame, the boundaries the oracle scheme derives from
+    the sub-task labels, and so the same sub-goals."""
     from gazegoal.envs.tasks import TASKS
     from gazegoal.episodes import load_episodes
     from gazegoal.goals import GoalSpace
