@@ -179,7 +179,7 @@ def test_the_dose_responses_zero_shift_is_the_oracle(dataset, tmp_path):
     """D's k = 0 is the "oracle" setting's runs: unperturbed, the dose-response's path (gaze goals on
     stored boundaries) gives every demo, frame for frame, the boundaries the oracle scheme derives from
     the sub-task labels, and so the same sub-goals."""
-    from gazegoal.envs.tasks import TASKS
+    from gazegoal.envs.opencap import OpenCap
     from gazegoal.episodes import load_episodes
     from gazegoal.goals import GoalSpace
     from gazegoal.training.data import write_perturbed_oracle
@@ -187,7 +187,7 @@ def test_the_dose_responses_zero_shift_is_the_oracle(dataset, tmp_path):
     data = tmp_path / "opencap.hdf5"
     data.write_bytes(dataset[0].read_bytes())
     write_perturbed_oracle(data, shift=0)
-    space = GoalSpace.from_spec(TASKS["OpenCap"].cls.goal_spec)
+    space = GoalSpace.from_spec(OpenCap.goal_spec)
     (oracle, _), (unmoved, skipped) = load_episodes(data, space, "oracle"), load_episodes(data, space, "gaze")
     assert skipped == 0 and [e.name for e in unmoved] == [e.name for e in oracle]
     for ours, theirs in zip(unmoved, oracle):
