@@ -81,6 +81,34 @@ def test_cache_returns_the_same_features(tmp_path):
     np.testing.assert_array_equal(first[0], second[0])
 
 
+def test_random_weights_are_the_same_every_time_and_leave_the_callers_stream_alone(clip):
+    import torch
+
+    torch.manual_seed(5)
+    expected = torch.rand(3)
+    torch.manual_seed(5)
+    again = ClipFeatures(pretrained=None)
+    assert torch.equal(torch.rand(3), expected)
+    for key, value in clip.model.state_dict().items():
+        torch.testing.assert_close(again.model.state_dict()[key], value, rtol=0, atol=0)
+
+
+def test_a_checkpoint_overwritten_with_other_weights_is_not_read_from_the_cache(clip, tmp_path):
+    """The cache knows a checkpoint by its contents, not its name: fine-tuned weights saved over
+    the old file get their own features."""
+    import torch
+
+    demo = two_scene_demo(20, 10)
+    checkpoint = tmp_path / "clip.pt"
+    weights = clip.model.state_dict()
+    torch.save(weights, checkpoint)
+    first = ClipFeatures(pretrained=str(checkpoint), cache_dir=tmp_path / "cache").demo_features(demo, demo.gaze, 256, 5)
+    torch.save({k: v.flip(1) if k == "visual.proj" else v for k, v in weights.items()}, checkpoint)
+    second = ClipFeatures(pretrained=str(checkpoint), cache_dir=tmp_path / "cache").demo_features(demo, demo.gaze, 256, 5)
+    assert len(list((tmp_path / "cache").glob("*.npz"))) == 2
+    assert not np.allclose(first[0], second[0])
+
+
 def test_features_need_images(clip):
     demo = Demo("demo_4", np.zeros((20, 4)))
     with pytest.raises(ValueError, match="demo_4: features need images"):
