@@ -5,7 +5,11 @@ training seeds and initial states, and the verdict each hypothesis gets from its
 Files, under one results folder (``docs/results/`` for the study)::
 
     <task>/<setting>-<goal_source>-s<seed>.csv   one row per episode (EPISODE_FIELDS)
-    <task>/runs.csv                               one row per run: its folder, kept epoch and selection score
+    <task>/runs.csv                               one row per run: its folder, kept epoch and selection score,
+                                                  the CPUs that trained and evaluated it (RUN_FIELDS)
+
+A run gives the same weights bit for bit only on the same kind of CPU (docs/training.md), so the
+run's row names the machines; rows written before 2026-12-20 leave them blank.
 
 A pair of settings is compared on the training seeds both have, episode by episode: the same
 training seed, episode index and initial state (a mismatch is refused, not averaged over).
@@ -32,7 +36,8 @@ from gazegoal.metrics import wilson
 
 EPISODE_FIELDS = ("task", "setting", "goal_source", "seed", "episode", "initial_state", "success", "subtasks_done",
                   "steps")
-RUN_FIELDS = ("task", "setting", "goal_source", "seed", "run", "kept_epoch", "select_success", "select_progress")
+RUN_FIELDS = ("task", "setting", "goal_source", "seed", "run", "kept_epoch", "select_success", "select_progress",
+              "trained_on", "evaluated_on")
 RESAMPLES = 10_000
 # the lines around the headline table that train/report.py writes into the project's README
 HEADLINE = ("<!-- headline: train/report.py writes the table below; do not edit by hand -->", "<!-- /headline -->")

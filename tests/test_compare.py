@@ -10,6 +10,7 @@ from pathlib import Path
 import h5py
 
 from gazegoal.study import load_episode_rows, load_runs
+from gazegoal.training.runs import cpu_kind, machine
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -73,3 +74,4 @@ def test_compare_trains_each_setting_on_its_own_segmentation_and_resumes(dataset
     assert rows["learned"]["initial_state"] == episode["seed"] and rows["learned"]["steps"] == int(episode["length"])
     (run,) = [r for r in load_runs(results) if r["setting"] == "none" and r["goal_source"] == "demo"]
     assert run["kept_epoch"] == "0" and run["select_success"] != "", "the kept epoch and its selection score"
+    assert run["trained_on"] == run["evaluated_on"] == cpu_kind(machine()), "the CPU that made the weights' bits"

@@ -54,7 +54,7 @@ from gazegoal.training.cluster import connect, run_all
 from gazegoal.training.data import (demo_names, demo_seeds, ensure_dataset, ensure_images, ensure_segmentation,
                                     ensure_test_dataset, split, write_perturbed_oracle)
 from gazegoal.training.rollouts import eval_env_kwargs
-from gazegoal.training.runs import evaluation_folder, run_folder
+from gazegoal.training.runs import cpu_kind, evaluation_folder, run_folder
 
 
 @dataclass
@@ -199,7 +199,9 @@ def export_episodes(results: Path, setting: str, config: TrainConfig, metrics: d
     return write_run(results, rows, {"task": config.task, "setting": setting, "goal_source": config.goal_source,
                                      "seed": config.seed, "run": run_dir.name, "kept_epoch": kept.get("epoch", ""),
                                      "select_success": kept.get("select_success", ""),
-                                     "select_progress": kept.get("select_progress", "")})
+                                     "select_progress": kept.get("select_progress", ""),
+                                     "trained_on": cpu_kind(json.loads((run_dir / "machine.json").read_text())),
+                                     "evaluated_on": cpu_kind(metrics["machine"]) if "machine" in metrics else ""})
 
 
 def write_results(rows: list[dict], out: Path, study: StudyConfig, base: TrainConfig) -> None:

@@ -102,3 +102,8 @@ def machine() -> dict:
     return {"cpu": models[0] if models else platform.processor(), "isa": torch.backends.cpu.get_cpu_capability(),
             "python": platform.python_version(),
             **{name: version(name) for name in ("torch", "numpy", "mujoco", "robosuite", "stable-baselines3")}}
+
+
+def cpu_kind(machine: dict) -> str:
+    """The part of :func:`machine` that decides the weights' bits: the CPU and the kernels torch picked."""
+    return f"{machine['cpu']} ({machine['isa']})"
