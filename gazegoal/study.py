@@ -172,6 +172,31 @@ def successes(rows: list[dict], task: str, setting: str, goal_source: str) -> di
     return out
 
 
+def reruns(first: list[dict], again: list[dict]) -> list[dict]:
+    """Each run of ``again`` (its episode rows from a second evaluation, on another machine) beside its
+    first evaluation in ``first``: both runs' successes and how many episodes changed outcome or
+    length. The two must hold the same episodes and initial states."""
+    def by_run(rows):
+        out: dict[tuple, dict[tuple, dict]] = {}
+        for r in rows:
+            out.setdefault((r["task"], r["setting"], r["goal_source"], r["seed"]), {})[(r["episode"], r["initial_state"])] = r
+        return out
+
+    before, out = by_run(first), []
+    for run, episodes in sorted(by_run(again).items()):
+        name = f"{run[0]} {run[1]!r} {run[2]} seed {run[3]}"
+        if run not in before:
+            raise ValueError(f"{name}: evaluated again but not in the first evaluation's files")
+        if before[run].keys() != episodes.keys():
+            raise ValueError(f"{name}: the second evaluation's episodes and initial states are not the first's")
+        pairs = [(before[run][k], episodes[k]) for k in sorted(episodes)]
+        out.append({"task": run[0], "setting": run[1], "goal_source": run[2], "seed": run[3], "episodes": len(pairs),
+                    "first": sum(a["success"] for a, _ in pairs), "again": sum(b["success"] for _, b in pairs),
+                    "outcome_changed": sum(a["success"] != b["success"] for a, b in pairs),
+                    "steps_changed": sum(a["steps"] != b["steps"] for a, b in pairs)})
+    return out
+
+
 def setting_summary(setting: str, wins: list[int], episodes: list[int], **means: float) -> dict:
     """One setting's row of a results table and its bar (:func:`gazegoal.plots.result_bars`) from
     each training seed's successes and episodes: the total, its 95 % Wilson interval, each seed's

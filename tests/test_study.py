@@ -141,6 +141,32 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
     assert "Traceback" not in result.stderr
 
 
+def test_runs_trained_again_on_another_machine_are_shown_beside_their_first_evaluation(tmp_path):
+    results, again = tmp_path / "results", tmp_path / "reproduction"
+    rng = np.random.default_rng(3)
+    for seed in range(2):
+        simulated_run(results, "oracle", seed, 0.5, rng)
+    first = [r for r in load_episode_rows(results) if r["seed"] == 1]
+    rerun = [r | {"success": not r["success"] if r["episode"] < 3 else r["success"], "steps": 101} for r in first]
+    write_run(again, rerun, {"task": "OpenCap", "setting": "oracle", "goal_source": "demo", "seed": 1,
+                             "run": "run-oracle-1", "kept_epoch": 59, "trained_on": "AMD EPYC (AVX512)"})
+    report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(results), "--readme", "",
+              "--reruns", str(again), "--resamples", "200"]
+    result = subprocess.run(report, capture_output=True, text=True, check=False)
+    assert result.returncode == 0, result.stderr[-2000:]
+    page = (again / "README.md").read_text()
+    wins = [sum(r["success"] for r in load_episode_rows(results) if r["seed"] == s) for s in (0, 1)]
+    assert (f"| OpenCap | oracle | demo | 1 | not recorded; AMD EPYC (AVX512) | 99 -> 59 | {wins[1]}/20, "
+            f"{sum(r['success'] for r in rerun)}/20 | 3 | 20 | {wins[0]}/{wins[1]} |") in page
+    assert "Over these 1 runs:" in page and "3 of the 20 episodes changed outcome, 20 took another number" in page
+    assert "| oracle |" in (results / "README.md").read_text(), "the study's page keeps the first evaluation"
+
+    write_run(again, rerun[:-1], {"task": "OpenCap", "setting": "oracle", "goal_source": "demo", "seed": 1,
+                                  "run": "run-oracle-1"})
+    result = subprocess.run(report, capture_output=True, text=True, check=False)
+    assert result.returncode == 2 and "OpenCap 'oracle' demo seed 1: the second evaluation's episodes" in result.stderr
+
+
 def test_a_results_chart_takes_each_seeds_rate_and_refuses_the_tables_string(tmp_path):
     from gazegoal.plots import result_bars
 
