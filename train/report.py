@@ -209,6 +209,8 @@ def rerun_page(rows: list[dict], runs: list[dict], folder: Path, results_page: P
              "|---|---|---|---|---|---|---|---|---|---|"]
     total = {"first": 0, "again": 0, "episodes": 0, "outcome_changed": 0, "steps_changed": 0}
     compared = reruns(rows, again)
+    tasks, settings = in_order({r["task"] for r in compared}, TASKS), in_order({r["setting"] for r in compared}, SETTINGS)
+    compared.sort(key=lambda r: (tasks.index(r["task"]), settings.index(r["setting"]), r["goal_source"], r["seed"]))
     for r in compared:
         run = (r["task"], r["setting"], r["goal_source"], r["seed"])
         a, b = first_run.get(run, {}), rerun.get(run, {})
