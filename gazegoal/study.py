@@ -9,7 +9,7 @@ Files, under one results folder (``docs/results/`` for the study)::
                                                   the CPUs that trained and evaluated it (RUN_FIELDS)
 
 A run gives the same weights bit for bit only on the same kind of CPU (docs/training.md), so the
-run's row names the machines; rows written before 2026-12-20 leave them blank.
+run's row names the machines; rows of runs made before 2026-12-19 leave them blank.
 
 A pair of settings is compared on the training seeds both have, episode by episode: the same
 training seed, episode index and initial state (a mismatch is refused, not averaged over).
