@@ -132,8 +132,9 @@ def paired_differences(rows: list[dict], path=None):
 
 def dose_response(points: list[dict], margin: float, path=None):
     """Success against the shift of the true boundaries (``points``: label, shift or None, mean,
-    low, high of X - oracle); unshifted perturbations (a boundary missing or extra) to the right,
-    and the loss a perturbation may cost and still count as tolerated (``margin``) dashed."""
+    low, high of X - oracle, and ``interim``, truthy below the replication: drawn hollow);
+    unshifted perturbations (a boundary missing or extra) to the right, and the loss a
+    perturbation may cost and still count as tolerated (``margin``) dashed."""
     shifted = sorted((p for p in points if p["shift"] is not None), key=lambda p: p["shift"])
     other = [p for p in points if p["shift"] is None]
     fig, ax = plt.subplots(figsize=(6.5, 3.2))
@@ -142,6 +143,9 @@ def dose_response(points: list[dict], margin: float, path=None):
     means = np.array([p["mean"] for p in ordered])
     err = [means - [p["low"] for p in ordered], [p["high"] for p in ordered] - means]
     ax.errorbar(xs, means, yerr=err, fmt="o-" if not other else "o", capsize=3, color="tab:blue")
+    waiting = [i for i, p in enumerate(ordered) if p.get("interim")]
+    if waiting:  # below their replication: hollow, not yet read by the tolerance rule
+        ax.plot([xs[i] for i in waiting], means[waiting], "o", mfc="white", color="tab:blue", zorder=3, label="interim (fewer seeds)")
     ax.axhline(0, color="grey", lw=0.8)
     ax.axhline(margin, color="tab:red", lw=0.8, ls="--", label=f"tolerated above {margin:+.2f}")
     ax.legend(loc="lower left", fontsize=8, frameon=False)

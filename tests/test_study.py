@@ -92,6 +92,7 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
                               ("oracle -2", 1.0)):
             if seed < 3 or setting in ("gaze", "none"):  # H2 at its 5 seeds, the rest at 3
                 simulated_run(tmp_path, setting, seed, rate, rng)
+    simulated_run(tmp_path, "oracle -5", 0, 1.0, rng)  # D below its replication: shown, not counted
     for seed in (3, 4):  # one fixed horizon at 5 seeds: H1 pairs 5, but its choice waits for the others'
         simulated_run(tmp_path, "fixed H=10", seed, 0.5, rng)
     for seed in range(3):  # an exploratory goal source (hypotheses.md's E2): the same policies, other goals
@@ -116,13 +117,15 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
     assert "| 5 |" in h2 and h2.endswith("| supported |")
     assert "| H5 | final | 0 |" in page and "not run" in page
     dose = {line.split(" | ")[0][2:]: line for line in page.splitlines() if line.startswith(("| +", "| -"))}
-    assert sorted(dose) == ["+20", "+5", "-2"] and dose["+5"].endswith("| no |") and dose["+20"].endswith("| yes |")
-    assert "earlier: 2 steps (1 shifts run), later: 20 steps (2 shifts run; not monotone: +5 not tolerated)." in page, \
-        "the rule's largest tolerated shift, and a smaller one it does not tolerate"
+    assert sorted(dose) == ["+20", "+5", "-2", "-5"] and dose["+5"].endswith("| no |") and dose["+20"].endswith("| yes |")
+    assert dose["-5"].endswith("| yes (interim: 1 of 3 seeds) |")
+    assert ("earlier: 2 steps (1 shifts complete; interim, not counted: -5), "
+            "later: 20 steps (2 shifts complete; not monotone: +5 not tolerated).") in page, \
+        "the rule's largest tolerated shift at full replication, and a smaller one it does not tolerate"
     assert (tmp_path / "opencap-demo-dose.png").stat().st_size
     assert "| OpenCap | demo | 5/5 | 0/3 | 3/5 | 3/5 | 5/5 | 3/5 | 0/3 | 5/5 | 3/10 |" in page, \
         "the grid: seeds run / planned (5 for H1-H3's settings on OpenCap, 3 for the rest), D's perturbations complete"
-    assert "| MoveFlask | learned | 0/3 |" in page and "\n33 of the " in page, "5 * 3 + 3 * 3 + 3 * 3 runs evaluated"
+    assert "| MoveFlask | learned | 0/3 |" in page and "\n34 of the " in page, "5 * 3 + 3 * 3 + 3 * 3 runs evaluated, and D's -5 at one seed"
     assert (tmp_path / "differences.png").stat().st_size and (tmp_path / "opencap-demo.png").stat().st_size
     exploratory = page.split("## OpenCap, learned-windows goals (exploratory: E2)\n")[1].split("\n## ")[0]
     assert "a description, not a test" in exploratory and "| gaze | " in exploratory

@@ -87,27 +87,33 @@ def dose_table(rows: list[dict], task: str, source: str, resamples: int, folder:
         diffs = paired(rows, task, source, setting, "oracle")
         if diffs:
             mean, low, high = bootstrap(diffs, resamples)
-            points.append({"label": setting.removeprefix("oracle "), "shift": perturbation.get("shift"), "seeds": len(diffs),
+            points.append({"setting": setting, "label": setting.removeprefix("oracle "), "shift": perturbation.get("shift"), "seeds": len(diffs),
                            "mean": mean, "low": low, "high": high})
     if not points:
         return []
     for p in points:
         p["tolerated"] = verdict(p["low"], p["high"], DOSE_MARGIN) == "supported"
+        required = seeds_planned(task, p["setting"])
+        p["interim"] = f" (interim: {p['seeds']} of {required} seeds)" if p["seeds"] < required else ""
     chart = f"{task.lower()}-{source}-dose.png"
     dose_response(points, DOSE_MARGIN, folder / chart)
 
     def largest(direction: int) -> str:
-        shifts = [p for p in points if p["shift"] is not None and p["shift"] * direction > 0]
-        if not shifts:
+        run = [p for p in points if p["shift"] is not None and p["shift"] * direction > 0]
+        if not run:
             return "not run"
+        # the rule reads only shifts at their replication; one below it is named, not counted
+        shifts = [p for p in run if not p["interim"]]
+        waiting = [p["label"] for p in run if p["interim"]]
         k = max((abs(p["shift"]) for p in shifts if p["tolerated"]), default=0)
         # the rule takes the largest k; a smaller shift that fails it says the curve is not monotone
         smaller = [p["label"] for p in shifts if abs(p["shift"]) < k and not p["tolerated"]]
-        return f"{k} steps ({len(shifts)} shifts run" + (f"; not monotone: {', '.join(smaller)} not tolerated)" if smaller else ")")
+        return (f"{k} steps ({len(shifts)} shifts complete" + (f"; not monotone: {', '.join(smaller)} not tolerated" if smaller else "")
+                + (f"; interim, not counted: {', '.join(waiting)}" if waiting else "") + ")")
     return ["| D: perturbation | seeds paired | X - oracle | 95 % CI | tolerated (above " f"{DOSE_MARGIN:+.2f}) |",
             "|---|---|---|---|---|",
             *[f"| {p['label']} | {p['seeds']} | {p['mean']:+.2f} | {p['low']:+.2f} to {p['high']:+.2f} | "
-              f"{'yes' if p['tolerated'] else 'no'} |" for p in points],
+              f"{'yes' if p['tolerated'] else 'no'}{p['interim']} |" for p in points],
             "", f"Tolerated error (the largest shift k whose interval lies above {DOSE_MARGIN:+.2f}): "
             f"earlier: {largest(-1)}, later: {largest(+1)}.", "", f"![{task} {source} dose-response]({chart})", ""]
 
