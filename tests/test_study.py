@@ -119,7 +119,7 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
     dose = {line.split(" | ")[0][2:]: line for line in page.splitlines() if line.startswith(("| +", "| -"))}
     assert sorted(dose) == ["+20", "+5", "-2", "-5"] and dose["+5"].endswith("| no |") and dose["+20"].endswith("| yes |")
     assert dose["-5"].endswith("| yes (interim: 1 of 3 seeds) |")
-    assert ("earlier: 2 steps (1 shifts complete; interim, not counted: -5), "
+    assert ("earlier: 2 steps (1 shift complete; interim, not counted: -5), "
             "later: 20 steps (2 shifts complete; not monotone: +5 not tolerated).") in page, \
         "the rule's largest tolerated shift at full replication, and a smaller one it does not tolerate"
     assert (tmp_path / "opencap-demo-dose.png").stat().st_size

@@ -108,8 +108,10 @@ def dose_table(rows: list[dict], task: str, source: str, resamples: int, folder:
         k = max((abs(p["shift"]) for p in shifts if p["tolerated"]), default=0)
         # the rule takes the largest k; a smaller shift that fails it says the curve is not monotone
         smaller = [p["label"] for p in shifts if abs(p["shift"]) < k and not p["tolerated"]]
-        return (f"{k} steps ({len(shifts)} shifts complete" + (f"; not monotone: {', '.join(smaller)} not tolerated" if smaller else "")
-                + (f"; interim, not counted: {', '.join(waiting)}" if waiting else "") + ")")
+        notes = [f"{len(shifts)} shift{'s' * (len(shifts) != 1)} complete"]
+        notes += [f"not monotone: {', '.join(smaller)} not tolerated"] if smaller else []
+        notes += [f"interim, not counted: {', '.join(waiting)}"] if waiting else []
+        return f"{k} steps ({'; '.join(notes)})"
     return ["| D: perturbation | seeds paired | X - oracle | 95 % CI | tolerated (above " f"{DOSE_MARGIN:+.2f}) |",
             "|---|---|---|---|---|",
             *[f"| {p['label']} | {p['seeds']} | {p['mean']:+.2f} | {p['low']:+.2f} to {p['high']:+.2f} | "
