@@ -145,7 +145,8 @@ def dose_response(points: list[dict], margin: float, path=None):
     ax.errorbar(xs, means, yerr=err, fmt="o-" if not other else "o", capsize=3, color="tab:blue")
     waiting = [i for i, p in enumerate(ordered) if p.get("interim")]
     if waiting:  # below their replication: hollow, not yet read by the tolerance rule
-        ax.plot([xs[i] for i in waiting], means[waiting], "o", mfc="white", color="tab:blue", zorder=3, label="interim (fewer seeds)")
+        ax.plot([xs[i] for i in waiting], means[waiting], "o", mfc="white", color="tab:blue", zorder=3,
+                label="interim (fewer seeds)")
     ax.axhline(0, color="grey", lw=0.8)
     ax.axhline(margin, color="tab:red", lw=0.8, ls="--", label=f"tolerated above {margin:+.2f}")
     ax.legend(loc="lower left", fontsize=8, frameon=False)

@@ -87,8 +87,8 @@ def dose_table(rows: list[dict], task: str, source: str, resamples: int, folder:
         diffs = paired(rows, task, source, setting, "oracle")
         if diffs:
             mean, low, high = bootstrap(diffs, resamples)
-            points.append({"setting": setting, "label": setting.removeprefix("oracle "), "shift": perturbation.get("shift"), "seeds": len(diffs),
-                           "mean": mean, "low": low, "high": high})
+            points.append({"setting": setting, "label": setting.removeprefix("oracle "), "shift": perturbation.get("shift"),
+                           "seeds": len(diffs), "mean": mean, "low": low, "high": high})
     if not points:
         return []
     for p in points:
