@@ -79,6 +79,11 @@ def setting_table(rows: list[dict], task: str, source: str) -> tuple[list[str], 
     return lines, summary
 
 
+def interim(seeds: int, required: int) -> str:
+    """The mark of a reading below its replication (empty at it): a verdict or a tolerance waits for it."""
+    return f" (interim: {seeds} of {required} seeds)" if seeds < required else ""
+
+
 def dose_table(rows: list[dict], task: str, source: str, resamples: int, folder: Path) -> list[str]:
     """The dose-response (D): each perturbation of the true boundaries against the oracle, paired,
     and its chart; nothing when none has run."""
@@ -93,8 +98,7 @@ def dose_table(rows: list[dict], task: str, source: str, resamples: int, folder:
         return []
     for p in points:
         p["tolerated"] = verdict(p["low"], p["high"], DOSE_MARGIN) == "supported"
-        required = seeds_planned(task, p["setting"])
-        p["interim"] = f" (interim: {p['seeds']} of {required} seeds)" if p["seeds"] < required else ""
+        p["interim"] = interim(p["seeds"], seeds_planned(task, p["setting"]))
     chart = f"{task.lower()}-{source}-dose.png"
     dose_response(points, DOSE_MARGIN, folder / chart)
 
@@ -141,11 +145,11 @@ def comparisons(rows: list[dict], runs: list[dict], task: str, source: str, resa
         if diffs:
             mean, low, high = bootstrap(diffs, resamples)
             required = h.seeds_required(task)
-            interim = f" (interim: {len(diffs)} of {required} seeds)" if len(diffs) < required else ""
+            mark = interim(len(diffs), required)
             candidates = fixed_seeds(runs, task) if h.against == "best fixed" else required
-            if not interim and candidates < required:  # H1's X is chosen over every fixed horizon's seeds
-                interim = f" (interim: the fixed horizons at {candidates} of {required} seeds)"
-            result |= {"mean": mean, "low": low, "high": high, "verdict": verdict(low, high, h.margin) + interim,
+            if not mark and candidates < required:  # H1's X is chosen over every fixed horizon's seeds
+                mark = f" (interim: the fixed horizons at {candidates} of {required} seeds)"
+            result |= {"mean": mean, "low": low, "high": high, "verdict": verdict(low, high, h.margin) + mark,
                        "seed_sd": float(np.std([d.mean() for d in diffs.values()], ddof=1)) if len(diffs) > 1 else None,
                        "gaze": success_rate(rows, task, "gaze", source, diffs),
                        "x": success_rate(rows, task, against, source, diffs)}
