@@ -30,6 +30,7 @@ from tqdm import tqdm
 
 from gazegoal.dataset import (IMAGE_KEYS, IMAGE_SIZE, DatasetError, DatasetInUse, check_image_size, demo_keys,
                               open_dataset, require_demos, write_demo, writing)
+from gazegoal.machine import numerics
 
 from .base import CONTROL_FREQ, NOMINAL_FRAME, POSITION_DIMS
 from .control import DEFAULT_LOOP, EXACT_LOOPS
@@ -235,6 +236,8 @@ def _record(out: Path, task: str, demos: int, seed: int, workers: int, image_siz
         "action_noise": float(action_noise),
     }
     failures: dict[str, int] = {}
+    # per demo, not per file: a collection resumed elsewhere holds demos of two machines
+    recorded_on = json.dumps(numerics())
     with h5py.File(out, "a") as f:
         if "data" in f:
             _check_resume(f, out, meta)
@@ -265,7 +268,8 @@ def _record(out: Path, task: str, demos: int, seed: int, workers: int, image_siz
                     attempts += 1
                     if attempt.success:
                         index = len(done)
-                        write_demo(f, index, attempt.data, {"seed": attempt.seed, "model_file": attempt.model_file})
+                        write_demo(f, index, attempt.data,
+                                   {"seed": attempt.seed, "model_file": attempt.model_file, "machine": recorded_on})
                         f.flush()  # on disk as it finishes: a killed collection keeps it, a reader sees it
                         done.append(f"demo_{index}")
                         bar.update(1)

@@ -5,7 +5,7 @@ Layout of a gazegoal dataset (robomimic's, see its docs)::
     data                      attrs: total, env_args (JSON: robomimic's env metadata), task, seed,
                                      operator (JSON), action_noise, nominal_frame [W, H],
                                      control_freq, attempts, failures
-    data/demo_<i>             attrs: num_samples, seed, model_file, complete
+    data/demo_<i>             attrs: num_samples, seed, model_file, complete, machine (JSON)
         states    (T, S)      MuJoCo flattened state before each action
         actions   (T, 14)     float64, as executed, per arm: dx dy dz, axis-angle, gripper
         expert_actions (T, 14) the expert's commands (differ from actions under --action-noise)

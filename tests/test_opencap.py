@@ -1,5 +1,6 @@
 """OpenCap in the physics: the expert, the thread, the gaze oracle and the recorder."""
 
+import json
 import os
 import signal
 import subprocess
@@ -17,6 +18,7 @@ from gazegoal.envs.expert import Confirm, Expert, Move, gripper_frame
 from gazegoal.envs.opencap import OpenCap
 from gazegoal.envs.oracle import GazeOracle, operator_profile
 from gazegoal.envs.recorder import collect
+from gazegoal.machine import numerics
 from gazegoal.metrics import true_transitions
 from gazegoal.segment import GazeSegmenter
 
@@ -150,6 +152,7 @@ def test_schema(dataset):
             for k in ("rewards", "dones", "subtask", "gaze_landmark", "gaze_phase", "obs/bottle_pos", "obs/cap_pos"):
                 assert len(g[k]) == t, k
             assert "<mujoco" in g.attrs["model_file"]
+            assert json.loads(g.attrs["machine"]) == numerics(), "the machine whose numerics made the demo's bits"
         assert data.attrs["total"] == total
     assert_robomimic_layout_and_exact_replay(path)
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import platform
 from dataclasses import asdict
 from importlib.metadata import version
 from pathlib import Path
@@ -20,6 +19,7 @@ import h5py
 import numpy as np
 
 from gazegoal.dataset import open_dataset
+from gazegoal.machine import numerics
 
 from .config import TrainConfig
 
@@ -93,15 +93,12 @@ def evaluation_folder(config: TrainConfig, run: Path, test: str | None = None) -
 
 def machine() -> dict:
     """What a policy was trained or evaluated with: the same run gives the same weights bit for bit
-    only with the same libraries on the same kind of CPU (torch picks kernels by instruction set)."""
+    only with the same libraries on the same kind of CPU (torch picks kernels by instruction set;
+    :mod:`gazegoal.machine` says what else)."""
     import torch
 
-    cpu = Path("/proc/cpuinfo")
-    models = [line.split(":", 1)[1].strip() for line in cpu.read_text().splitlines()
-              if line.startswith("model name")] if cpu.exists() else []
-    return {"cpu": models[0] if models else platform.processor(), "isa": torch.backends.cpu.get_cpu_capability(),
-            "python": platform.python_version(),
-            **{name: version(name) for name in ("torch", "numpy", "mujoco", "robosuite", "stable-baselines3")}}
+    return {**numerics(), "isa": torch.backends.cpu.get_cpu_capability(),
+            **{name: version(name) for name in ("torch", "stable-baselines3")}}
 
 
 def cpu_kind(machine: dict) -> str:
