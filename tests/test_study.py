@@ -170,6 +170,20 @@ def test_runs_trained_again_on_another_machine_are_shown_beside_their_first_eval
     assert result.returncode == 2 and "OpenCap 'oracle' demo seed 1: the second evaluation's episodes" in result.stderr
 
 
+def test_a_side_studys_page_leaves_the_studys_headline_and_reruns_alone(tmp_path):
+    side, again = tmp_path / "results-recollected", tmp_path / "reproduction"
+    simulated_run(side, "oracle", 0, 0.5, np.random.default_rng(4))
+    again.mkdir()
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# A project\n\n{HEADLINE[0]}\nthe study's table\n{HEADLINE[1]}\n")
+    report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(side), "--resamples", "100"]
+    result = subprocess.run(report, capture_output=True, text=True, check=False, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "| oracle | " in (side / "README.md").read_text()
+    assert "the study's table" in readme.read_text(), "README.md's headline is the study's (docs/results) alone"
+    assert not (again / "README.md").exists(), "a side study's reruns live in reproduction-recollected/"
+
+
 def test_a_results_chart_takes_each_seeds_rate_and_refuses_the_tables_string(tmp_path):
     from gazegoal.plots import result_bars
 

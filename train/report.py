@@ -51,11 +51,12 @@ class ReportConfig:
     results: str = arg("docs/results", "folder of the per-episode CSVs (<task>/<setting>-<goal_source>-s<seed>.csv)")
     page: str = arg("", "the page written; default <results>/README.md, its charts beside it")
     resamples: int = arg(RESAMPLES, "bootstrap resamples per interval")
-    readme: str = arg("README.md", "a page whose block between the HEADLINE lines gets the table of paired "
-                                   "comparisons ('' for none)")
+    readme: str = arg("auto", "a page whose block between the HEADLINE lines gets the table of paired comparisons "
+                              "('' for none); auto: README.md for the study's own folder (docs/results), none for a "
+                              "side study's (docs/results-<name>)")
     reruns: str = arg("", "folder of runs trained and evaluated again on another machine, in the results' layout; "
-                          "its README.md compares them with their first evaluation; default reproduction/ beside "
-                          "the results folder (one that does not exist: none)")
+                          "its README.md compares them with their first evaluation; default reproduction<-name>/ "
+                          "beside results<-name>/ (one that does not exist: none)")
 
 
 def in_order(names, order) -> list[str]:
@@ -242,6 +243,9 @@ def rerun_page(rows: list[dict], runs: list[dict], folder: Path, results_page: P
 def main(argv: list[str] | None = None) -> int:
     config = parse_config(ReportConfig, argv, description=__doc__)
     results = Path(config.results)
+    # a side study's folder (docs/results-100demos) has its own reproduction folder and no say in README's headline
+    side = results.name.removeprefix("results") if results.name.startswith("results") else f"-{results.name}"
+    readme = ("" if side else "README.md") if config.readme == "auto" else config.readme
     page = Path(config.page) if config.page else results / "README.md"
     hypotheses = results.parent / "hypotheses.md"
     try:
@@ -295,13 +299,13 @@ def main(argv: list[str] | None = None) -> int:
                             for c in tested], page.parent / "differences.png")
         lines[4:4] = ["![paired differences](differences.png)", ""]
     try:
-        if config.readme:
-            replace_block(Path(config.readme), headline(tested, relpath(hypotheses, Path(config.readme).parent)))
+        if readme:
+            replace_block(Path(readme), headline(tested, relpath(hypotheses, Path(readme).parent)))
     except (OSError, ValueError) as exc:
         print(f"report.py: error: {exc}", file=sys.stderr)
         return 2
     write_atomic(page, lambda tmp: tmp.write_text("\n".join(lines)))
-    again = Path(config.reruns) if config.reruns else results.parent / "reproduction"
+    again = Path(config.reruns) if config.reruns else results.parent / f"reproduction{side}"
     if again.is_dir():
         try:
             repro, count = rerun_page(rows, runs, again, page, results.parent / "training.md")
@@ -311,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
         write_atomic(again / "README.md", lambda tmp: tmp.write_text("\n".join(repro)))
         print(f"{again / 'README.md'}: {count} runs trained again")
     print(f"{page}: {len(rows)} episodes, {len(tested)} paired comparisons" +
-          (f"; the headline in {config.readme}" if config.readme else ""))
+          (f"; the headline in {readme}" if readme else ""))
     return 0
 
 
