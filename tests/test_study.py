@@ -179,7 +179,8 @@ def test_a_side_studys_page_leaves_the_studys_headline_and_reruns_alone(tmp_path
     report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(side), "--resamples", "100"]
     result = subprocess.run(report, capture_output=True, text=True, check=False, cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
-    assert "| oracle | " in (side / "README.md").read_text()
+    page = (side / "README.md").read_text()
+    assert page.startswith("# The downstream study's results (side study: results-recollected") and "| oracle | " in page
     assert "the study's table" in readme.read_text(), "README.md's headline is the study's (docs/results) alone"
     assert not (again / "README.md").exists(), "a side study's reruns live in reproduction-recollected/"
 
