@@ -2,9 +2,9 @@
 dispatches to on it, the BLAS kernel, the library versions.
 
 The same seed collects the same demos, and the same run trains the same weights, bit for bit only
-where these agree: the physics, the scripted expert and the gaze oracle go through numpy and
-robosuite's controllers through BLAS, whose rounding differs between an AVX2 and an AVX-512 path;
-contact then amplifies a last-bit difference into another trajectory. A dataset records the
+where these agree: the scripted expert, the gaze oracle and robosuite's controllers compute with
+numpy, whose AVX2 and AVX-512 paths round differently, and with BLAS, whose kernels do too; contact
+then turns a last-bit difference into another trajectory. A dataset records the
 :func:`numerics` of the machine that collected each demo (``data/demo_N`` attribute ``machine``),
 a run the same plus torch's kernels (``machine.json``).
 
