@@ -181,6 +181,7 @@ def test_a_side_studys_page_leaves_the_studys_headline_and_reruns_alone(tmp_path
     assert result.returncode == 0, result.stderr[-2000:]
     page = (side / "README.md").read_text()
     assert page.startswith("# The downstream study's results (side study: results-recollected") and "| oracle | " in page
+    assert "## The grid" not in page, "the grid is the study's plan, not a side study's"
     assert "the study's table" in readme.read_text(), "README.md's headline is the study's (docs/results) alone"
     assert not (again / "README.md").exists(), "a side study's reruns live in reproduction-recollected/"
 

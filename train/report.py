@@ -265,8 +265,8 @@ def main(argv: list[str] | None = None) -> int:
              f"Hypotheses, design and verdict rule: [hypotheses.md]({relpath(hypotheses, page.parent)}). A verdict on "
              "fewer training seeds than the hypothesis' replication is marked interim. Each setting's 95 % interval "
              "is Wilson's over its episodes pooled, which ignores the spread between training seeds (see per seed); "
-             "the paired differences' intervals resample the seeds. What has run so far: [the grid](#the-grid) at the "
-             "end.", ""]
+             "the paired differences' intervals resample the seeds." +
+             ("" if side else " What has run so far: [the grid](#the-grid) at the end."), ""]
     tested = []
     for task in in_order({r["task"] for r in rows}, TASKS):
         for source in in_order({r["goal_source"] for r in rows if r["task"] == task}, (*SOURCES, *EXPLORATORY)):
@@ -294,8 +294,9 @@ def main(argv: list[str] | None = None) -> int:
                              f"| {c['name']} | {c['against']} | 0 | | | | {c['margin']:+.2f} | not run |")
                 tested += [c] if c["seeds"] and not question else []
             lines += ["", *([] if question else dose_table(rows, task, source, config.resamples, page.parent))]
-    lines += ["## The grid", "", "Training seeds run / planned (docs/hypotheses.md's replication) per setting; for D, "
-              "the perturbations run at all their seeds.", "", *grid(rows), ""]
+    if not side:  # the grid is the study's plan, which a side study's runs are no part of
+        lines += ["## The grid", "", "Training seeds run / planned (docs/hypotheses.md's replication) per setting; "
+                  "for D, the perturbations run at all their seeds.", "", *grid(rows), ""]
     if tested:
         paired_differences([{"label": f"{c['task']} {c['source']} {c['name']}: gaze - {c['against']}", **c}
                             for c in tested], page.parent / "differences.png")
