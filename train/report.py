@@ -244,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     config = parse_config(ReportConfig, argv, description=__doc__)
     results = Path(config.results)
     # a side study's folder (docs/results-100demos) has its own reproduction folder and no say in README's headline
-    side = results.name.removeprefix("results") if results.name.startswith("results") else f"-{results.name}"
+    side = results.name.removeprefix("results") if results.name.startswith("results-") else ""
     readme = ("" if side else "README.md") if config.readme == "auto" else config.readme
     page = Path(config.page) if config.page else results / "README.md"
     hypotheses = results.parent / "hypotheses.md"
