@@ -75,6 +75,25 @@ MAIN_TASKS = ("OpenCap", "WrapCandy")  # where the main comparisons (H1-H3) have
 MAIN_SEEDS, SEEDS = 5, 3  # docs/hypotheses.md's replication: main comparisons on MAIN_TASKS, everything else
 
 
+@dataclass(frozen=True)
+class SideStudy:
+    """A study run beside the main one, in its own folder ``docs/results-<name>/`` (docs/hypotheses.md):
+    what it is, the ``tasks`` and ``settings`` it plans (each at :func:`seeds_planned`'s seeds, with
+    every goal source); ``headline``: its comparisons join the study's in README's headline."""
+
+    about: str
+    tasks: tuple[str, ...]
+    settings: tuple[str, ...]
+    headline: bool = False
+
+
+SIDE_STUDIES = {
+    "results-100demos": SideStudy("E1, OpenCap with 100 demos", ("OpenCap",), ("gaze", "none", "fixed H=10")),
+    "results-wrapcandy-recollected": SideStudy("WrapCandy's whole study on its data collected again on 2026-12-21",
+                                               ("WrapCandy",), (*GROUPS["all"], *PERTURBATIONS), headline=True),
+}
+
+
 def key(setting: str) -> str:
     """A setting's name in flags and file names: spaces and '=' dropped (fixedH10, oracle+5)."""
     return setting.replace(" ", "").replace("=", "")

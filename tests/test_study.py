@@ -13,11 +13,11 @@ from gazegoal.study import (HEADLINE, best_fixed, bootstrap, fixed_seeds, load_e
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def simulated_run(results, setting, seed, rate, rng, episodes=20, source="demo"):
-    rows = [{"task": "OpenCap", "setting": setting, "goal_source": source, "seed": seed, "episode": i,
+def simulated_run(results, setting, seed, rate, rng, episodes=20, source="demo", task="OpenCap"):
+    rows = [{"task": task, "setting": setting, "goal_source": source, "seed": seed, "episode": i,
              "initial_state": 1_000_000 + i, "success": bool(rng.random() < rate), "subtasks_done": 1, "steps": 100}
             for i in range(episodes)]
-    write_run(results, rows, {"task": "OpenCap", "setting": setting, "goal_source": source, "seed": seed,
+    write_run(results, rows, {"task": task, "setting": setting, "goal_source": source, "seed": seed,
                               "run": f"run-{setting}-{seed}", "kept_epoch": 99, "select_success": rate,
                               "select_progress": 1.0})
 
@@ -184,6 +184,41 @@ def test_a_side_studys_page_leaves_the_studys_headline_and_reruns_alone(tmp_path
     assert "## The grid" not in page, "the grid is the study's plan, not a side study's"
     assert "the study's table" in readme.read_text(), "README.md's headline is the study's (docs/results) alone"
     assert not (again / "README.md").exists(), "a side study's reruns live in reproduction-recollected/"
+
+
+def test_a_side_study_known_to_the_study_gets_the_grid_of_its_plan_and_may_join_the_headline(tmp_path):
+    rng = np.random.default_rng(5)
+    study, e1, recollected = (tmp_path / name for name in ("results", "results-100demos", "results-wrapcandy-recollected"))
+    for seed in range(2):
+        simulated_run(study, "gaze", seed, 0.9, rng, task="WrapCandy")
+        simulated_run(study, "none", seed, 0.2, rng, task="WrapCandy")
+        simulated_run(e1, "gaze", seed, 0.9, rng)
+        simulated_run(recollected, "gaze", seed, 0.5, rng, task="WrapCandy")
+        simulated_run(recollected, "none", seed, 0.5, rng, task="WrapCandy")
+    simulated_run(e1, "oracle", 0, 0.9, rng)  # a setting E1 does not plan: on its page, not in its grid's count
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# A project\n\n{HEADLINE[0]}\nan old table\n{HEADLINE[1]}\n")
+    report = [sys.executable, str(ROOT / "train" / "report.py"), "--resamples", "100", "--results"]
+    for folder in (e1, recollected, study):
+        result = subprocess.run([*report, str(folder)], capture_output=True, text=True, check=False, cwd=tmp_path)
+        assert result.returncode == 0, result.stderr[-2000:]
+
+    e1_page = (e1 / "README.md").read_text()
+    assert "| oracle | " in e1_page, "a setting the side study does not plan is still on its page"
+    assert "| OpenCap | demo | 2/5 | - | - | - | 0/5 | - | - | 0/5 | - |" in e1_page, \
+        "E1 plans gaze, fixed H=10 and none at 5 seeds, no D"
+    assert "| MoveFlask |" not in e1_page and "\n2 of the 30 planned runs" in e1_page
+    assert "| WrapCandy | learned | 0/5 | 0/3 | 0/5 |" in (recollected / "README.md").read_text()
+    assert "[results-wrapcandy-recollected](../results-wrapcandy-recollected/README.md)" in \
+        (study / "README.md").read_text(), "the study's page links the side studies beside it"
+
+    rows = [line for line in readme.read_text().splitlines() if line.startswith("| WrapCandy")]
+    assert [line.split(" | ")[0] for line in rows] == ["| WrapCandy", "| WrapCandy ‡"], \
+        "the side study's comparison after the study's own of its task, marked"
+    assert rows[0].startswith("| WrapCandy | demo | H2: gaze vs none | 0.9") and "| 2 | " in rows[1]
+    assert "‡ WrapCandy's whole study" in readme.read_text() and \
+        "(results-wrapcandy-recollected/README.md)" in readme.read_text()
+    assert "100demos" not in readme.read_text(), "E1's rows stay on its own page"
 
 
 def test_a_results_chart_takes_each_seeds_rate_and_refuses_the_tables_string(tmp_path):

@@ -12,6 +12,9 @@ hypothesis whose settings have not both run is listed as not run. The paired com
 have run also replace the block between the HEADLINE lines of ``--readme`` (the project's README).
 An exploratory goal source (``gazegoal.study.EXPLORATORY``) gets its section and differences but
 no verdict, no headline row and no place in the grid.
+A side study (docs/results-<name>, ``gazegoal.study.SIDE_STUDIES``) gets its own page and the grid of
+its own plan; the files of one whose comparisons join the headline (WrapCandy's study on its data
+collected again) are read from beside the study's folder whenever the study's page is made.
 Runs trained and evaluated again on another machine (``--reruns``, in the same layout) get their
 own page: each beside its first evaluation, which the study's page keeps.
 Nothing here trains or rolls out: the pages are a function of the committed files.
@@ -30,8 +33,9 @@ from gazegoal.envs.tasks import TASKS
 from gazegoal.files import write_atomic
 from gazegoal.plots import dose_response, paired_differences, result_bars
 from gazegoal.study import (DOSE_MARGIN, EXPLORATORY, GROUPS, HEADLINE, HYPOTHESES, PERTURBATIONS, RESAMPLES,
-                            SETTINGS, SOURCES, best_fixed, bootstrap, fixed_seeds, load_episode_rows, load_runs,
-                            paired, reruns, seeds_planned, setting_summary, successes, verdict)
+                            SETTINGS, SIDE_STUDIES, SOURCES, SideStudy, best_fixed, bootstrap, fixed_seeds,
+                            load_episode_rows, load_runs, paired, reruns, seeds_planned, setting_summary, successes,
+                            verdict)
 from gazegoal.training.config import arg, parse_config
 
 
@@ -158,36 +162,63 @@ def comparisons(rows: list[dict], runs: list[dict], task: str, source: str, resa
     return out
 
 
-def grid(rows: list[dict]) -> list[str]:
-    """What of the study has run: per task and goal source, each setting's training seeds against
-    those planned, and how many of D's perturbations have all theirs."""
+def grid(rows: list[dict], plan: SideStudy | None = None) -> list[str]:
+    """What of the study (or of a side study's ``plan``) has run: per task and goal source, each
+    setting's training seeds against those planned ("-" where it plans none), and how many of D's
+    perturbations have all theirs."""
     settings = GROUPS["all"]
+    tasks, planned_settings = (plan.tasks, plan.settings) if plan else (TASKS, [*settings, *PERTURBATIONS])
+    dose_planned = [s for s in PERTURBATIONS if s in planned_settings]
     lines = ["| task | goals | " + " | ".join(settings) + " | D: perturbations |", "|---" * (len(settings) + 3) + "|"]
     runs = planned = 0
-    for task in TASKS:
+    for task in tasks:
         for source in SOURCES:
-            seeds = {s: (len(successes(rows, task, s, source)), seeds_planned(task, s))
+            seeds = {s: (len(successes(rows, task, s, source)), seeds_planned(task, s) if s in planned_settings else 0)
                      for s in [*settings, *PERTURBATIONS]}
             runs += sum(min(done, wanted) for done, wanted in seeds.values())
             planned += sum(wanted for _, wanted in seeds.values())
-            dose = sum(done >= wanted for s, (done, wanted) in seeds.items() if s in PERTURBATIONS)
-            lines.append(f"| {task} | {source} | " + " | ".join(f"{seeds[s][0]}/{seeds[s][1]}" for s in settings)
-                         + f" | {dose}/{len(PERTURBATIONS)} |")
+            dose = sum(seeds[s][0] >= seeds[s][1] for s in dose_planned)
+            lines.append(f"| {task} | {source} | " + " | ".join(f"{seeds[s][0]}/{seeds[s][1]}" if seeds[s][1] else "-"
+                                                                for s in settings)
+                         + (f" | {dose}/{len(dose_planned)} |" if dose_planned else " | - |"))
     return [*lines, "", f"{runs} of the {planned} planned runs (a setting's training seed with one goal source) "
             "have been evaluated; a learned-goal run evaluates the demo-goal run's policy again, so only the demo-goal "
             "ones train."]
 
 
-def headline(tested: list[dict], hypotheses: str) -> list[str]:
-    """The README's table of the paired comparisons that have run, the learned-goal caveat under it."""
+def headline_side_studies(results: Path, resamples: int) -> list[dict]:
+    """The comparisons of each side study beside ``results`` whose rows join the headline
+    (:data:`SIDE_STUDIES`), each marked with its folder (``side``)."""
+    out = []
+    for name, study in SIDE_STUDIES.items():
+        folder = results.parent / name
+        if not (study.headline and folder.is_dir()):
+            continue
+        rows, runs = load_episode_rows(folder), load_runs(folder)
+        out += [c | {"side": name} for task in study.tasks for source in SOURCES
+                for c in comparisons(rows, runs, task, source, resamples) if c["seeds"]]
+    return out
+
+
+def headline(tested: list[dict], docs: str) -> list[str]:
+    """The README's table of the paired comparisons that have run, a side study's (``side``) after
+    the study's own of its task, and the footnotes under it; ``docs``: the folder of the study's
+    pages as seen from the README."""
     mark = {"learned": "learned †"}
+    sides = {name: "‡" * (i + 1) for i, name in enumerate(dict.fromkeys(c["side"] for c in tested if c.get("side")))}
+    order = list(TASKS)
+    tested = sorted(tested, key=lambda c: (order.index(c["task"]), list(sides).index(c["side"]) + 1 if "side" in c else 0))
     table = ["| task | goals | hypothesis | gaze | X | gaze - X (95 % CI) | seeds | verdict |",
              "| --- | --- | --- | --- | --- | --- | --- | --- |",
-             *[f"| {c['task']} | {mark.get(c['source'], c['source'])} | {c['name']}: gaze vs {c['against']} | "
-               f"{c['gaze']:.2f} | {c['x']:.2f} | {c['mean']:+.2f} ({c['low']:+.2f} to {c['high']:+.2f}) | "
-               f"{c['seeds']} | {c['verdict']} |" for c in tested]]
+             *[f"| {c['task']}{' ' + sides[c['side']] if 'side' in c else ''} | {mark.get(c['source'], c['source'])} | "
+               f"{c['name']}: gaze vs {c['against']} | {c['gaze']:.2f} | {c['x']:.2f} | "
+               f"{c['mean']:+.2f} ({c['low']:+.2f} to {c['high']:+.2f}) | {c['seeds']} | {c['verdict']} |" for c in tested]]
     if any(c["source"] == "learned" for c in tested):
-        table += ["", f"† {learned_caveat(hypotheses)}"]
+        table += ["", f"† {learned_caveat(Path(docs, 'hypotheses.md').as_posix())}"]
+    for name, side_mark in sides.items():
+        page = Path(docs, name, "README.md").as_posix()
+        table += ["", f"{side_mark} {SIDE_STUDIES[name].about}: [{name}]({page}); the rows of its task without the "
+                      "mark are the study's own."]
     return table
 
 
@@ -243,7 +274,8 @@ def rerun_page(rows: list[dict], runs: list[dict], folder: Path, results_page: P
 def main(argv: list[str] | None = None) -> int:
     config = parse_config(ReportConfig, argv, description=__doc__)
     results = Path(config.results)
-    # a side study's folder (docs/results-100demos) has its own reproduction folder and no say in README's headline
+    # a side study's folder (docs/results-100demos) has its own reproduction folder and writes no headline (the
+    # study's own run quotes the files of one marked for it)
     side = results.name.removeprefix("results") if results.name.startswith("results-") else ""
     readme = ("" if side else "README.md") if config.readme == "auto" else config.readme
     page = Path(config.page) if config.page else results / "README.md"
@@ -258,7 +290,9 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
 
-    title = f"# The downstream study's results (side study: {results.name}, see hypotheses.md)" if side else \
+    plan = SIDE_STUDIES.get(results.name)
+    about = f", {plan.about}" if plan else ""
+    title = f"# The downstream study's results (side study: {results.name}{about}, see hypotheses.md)" if side else \
         "# The downstream study's results"
     lines = [title, "",
              "Generated by `python train/report.py` from the per-episode files beside this page; do not edit by hand. "
@@ -266,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
              "fewer training seeds than the hypothesis' replication is marked interim. Each setting's 95 % interval "
              "is Wilson's over its episodes pooled, which ignores the spread between training seeds (see per seed); "
              "the paired differences' intervals resample the seeds." +
-             ("" if side else " What has run so far: [the grid](#the-grid) at the end."), ""]
+             ("" if side and not plan else " What has run so far: [the grid](#the-grid) at the end."), ""]
     tested = []
     for task in in_order({r["task"] for r in rows}, TASKS):
         for source in in_order({r["goal_source"] for r in rows if r["task"] == task}, (*SOURCES, *EXPLORATORY)):
@@ -294,16 +328,21 @@ def main(argv: list[str] | None = None) -> int:
                              f"| {c['name']} | {c['against']} | 0 | | | | {c['margin']:+.2f} | not run |")
                 tested += [c] if c["seeds"] and not question else []
             lines += ["", *([] if question else dose_table(rows, task, source, config.resamples, page.parent))]
-    if not side:  # the grid is the study's plan, which a side study's runs are no part of
+    if not side or plan:  # a side study's grid is its own plan (a folder gazegoal.study does not know has none)
+        beside = [f"[{name}]({relpath(results.parent / name, page.parent)}/README.md) ({study.about})"
+                  for name, study in SIDE_STUDIES.items() if not side and (results.parent / name).is_dir()]
         lines += ["## The grid", "", "Training seeds run / planned (docs/hypotheses.md's replication) per setting; "
-                  "for D, the perturbations run at all their seeds.", "", *grid(rows), ""]
+                  "for D, the perturbations run at all their seeds." +
+                  (f" Side studies, each with its own grid: {'; '.join(beside)}." if beside else ""), "",
+                  *grid(rows, plan), ""]
     if tested:
         paired_differences([{"label": f"{c['task']} {c['source']} {c['name']}: gaze - {c['against']}", **c}
                             for c in tested], page.parent / "differences.png")
         lines[4:4] = ["![paired differences](differences.png)", ""]
     try:
         if readme:
-            replace_block(Path(readme), headline(tested, relpath(hypotheses, Path(readme).parent)))
+            quoted = tested + headline_side_studies(results, config.resamples)
+            replace_block(Path(readme), headline(quoted, relpath(results.parent, Path(readme).parent)))
     except (OSError, ValueError) as exc:
         print(f"report.py: error: {exc}", file=sys.stderr)
         return 2
