@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gazegoal.envs.tasks import TASKS
 from gazegoal.files import write_csv
 from gazegoal.goals import GOAL_SOURCES
 from gazegoal.metrics import wilson
@@ -79,12 +80,18 @@ MAIN_SEEDS, SEEDS = 5, 3  # docs/hypotheses.md's replication: main comparisons o
 class SideStudy:
     """A study run beside the main one, in its own folder ``docs/results-<name>/`` (docs/hypotheses.md):
     what it is, the ``tasks`` and ``settings`` it plans (each at :func:`seeds_planned`'s seeds, with
-    every goal source); ``headline``: its comparisons join the study's in README's headline."""
+    each of :data:`SOURCES`); ``headline``: its comparisons join the study's in README's headline."""
 
     about: str
     tasks: tuple[str, ...]
     settings: tuple[str, ...]
     headline: bool = False
+
+    def __post_init__(self):
+        for field, names, known in (("tasks", self.tasks, TASKS), ("settings", self.settings, SETTINGS)):
+            if set(names) - set(known):
+                raise ValueError(f"SideStudy {self.about!r}: expected {field} from {', '.join(known)}, "
+                                 f"got {sorted(set(names) - set(known))}")
 
 
 SIDE_STUDIES = {
@@ -168,9 +175,13 @@ def load_episode_rows(results: Path) -> list[dict]:
             missing = set(EPISODE_FIELDS) - set(row)
             if missing:
                 raise ValueError(f"{path}: expected the columns {', '.join(EPISODE_FIELDS)}, missing {sorted(missing)}")
-            rows.append(row | {"seed": int(row["seed"]), "episode": int(row["episode"]),
-                               "success": row["success"] in ("True", "1"), "subtasks_done": int(row["subtasks_done"]),
-                               "steps": int(row["steps"])})
+            try:
+                rows.append(row | {"seed": int(row["seed"]), "episode": int(row["episode"]),
+                                   "success": row["success"] in ("True", "1"),
+                                   "subtasks_done": int(row["subtasks_done"]), "steps": int(row["steps"])})
+            except (TypeError, ValueError) as exc:  # a short row reads None, a bad one not a number
+                raise ValueError(f"{path}: episode row {row.get('episode')!r}: expected whole numbers in seed, "
+                                 f"episode, subtasks_done and steps ({exc})") from None
     return rows
 
 

@@ -188,14 +188,16 @@ def test_a_side_studys_page_leaves_the_studys_headline_and_reruns_alone(tmp_path
 
 def test_a_side_study_known_to_the_study_gets_the_grid_of_its_plan_and_may_join_the_headline(tmp_path):
     rng = np.random.default_rng(5)
-    study, e1, recollected = (tmp_path / name for name in ("results", "results-100demos", "results-wrapcandy-recollected"))
+    docs = tmp_path / "docs"
+    study, e1, recollected = (docs / name for name in ("results", "results-100demos", "results-wrapcandy-recollected"))
     for seed in range(2):
-        simulated_run(study, "gaze", seed, 0.9, rng, task="WrapCandy")
-        simulated_run(study, "none", seed, 0.2, rng, task="WrapCandy")
+        for task in ("OpenCap", "WrapCandy"):
+            simulated_run(study, "gaze", seed, 0.9, rng, task=task)
+            simulated_run(study, "none", seed, 0.2, rng, task=task)
         simulated_run(e1, "gaze", seed, 0.9, rng)
-        simulated_run(recollected, "gaze", seed, 0.5, rng, task="WrapCandy")
-        simulated_run(recollected, "none", seed, 0.5, rng, task="WrapCandy")
-    simulated_run(e1, "oracle", 0, 0.9, rng)  # a setting E1 does not plan: on its page, not in its grid's count
+        simulated_run(recollected, "gaze", seed, 0.5, rng, task=task)
+        simulated_run(recollected, "none", seed, 0.5, rng, task=task)
+    simulated_run(e1, "oracle", 0, 0.9, rng)  # a setting E1 does not plan: shown, not counted
     readme = tmp_path / "README.md"
     readme.write_text(f"# A project\n\n{HEADLINE[0]}\nan old table\n{HEADLINE[1]}\n")
     report = [sys.executable, str(ROOT / "train" / "report.py"), "--resamples", "100", "--results"]
@@ -204,21 +206,38 @@ def test_a_side_study_known_to_the_study_gets_the_grid_of_its_plan_and_may_join_
         assert result.returncode == 0, result.stderr[-2000:]
 
     e1_page = (e1 / "README.md").read_text()
-    assert "| oracle | " in e1_page, "a setting the side study does not plan is still on its page"
-    assert "| OpenCap | demo | 2/5 | - | - | - | 0/5 | - | - | 0/5 | - |" in e1_page, \
-        "E1 plans gaze, fixed H=10 and none at 5 seeds, no D"
+    oracle_wins = sum(r["success"] for r in load_episode_rows(e1) if r["setting"] == "oracle")
+    assert f"| oracle | {oracle_wins}/20 |" in e1_page, "a setting the side study does not plan is still on its page"
+    assert "| OpenCap | demo | 2/5 | - | 1/- | - | 0/5 | - | - | 0/5 | - |" in e1_page, \
+        "E1 plans gaze, fixed H=10 and none at 5 seeds and no D; its oracle run is shown outside the plan"
     assert "| MoveFlask |" not in e1_page and "\n2 of the 30 planned runs" in e1_page
     assert "| WrapCandy | learned | 0/5 | 0/3 | 0/5 |" in (recollected / "README.md").read_text()
     assert "[results-wrapcandy-recollected](../results-wrapcandy-recollected/README.md)" in \
         (study / "README.md").read_text(), "the study's page links the side studies beside it"
 
-    rows = [line for line in readme.read_text().splitlines() if line.startswith("| WrapCandy")]
-    assert [line.split(" | ")[0] for line in rows] == ["| WrapCandy", "| WrapCandy ‡"], \
+    project = readme.read_text()
+    rows = [line for line in project.splitlines() if line.startswith("| OpenCap") or line.startswith("| WrapCandy")]
+    assert [line.split(" | ")[0] for line in rows] == ["| OpenCap", "| WrapCandy", "| WrapCandy ‡"], \
         "the side study's comparison after the study's own of its task, marked"
-    assert rows[0].startswith("| WrapCandy | demo | H2: gaze vs none | 0.9") and "| 2 | " in rows[1]
-    assert "‡ WrapCandy's whole study" in readme.read_text() and \
-        "(results-wrapcandy-recollected/README.md)" in readme.read_text()
-    assert "100demos" not in readme.read_text(), "E1's rows stay on its own page"
+    side_gaze = np.mean([r["success"] for r in load_episode_rows(recollected) if r["setting"] == "gaze"])
+    assert rows[1].startswith("| WrapCandy | demo | H2: gaze vs none | 0.9")
+    assert rows[2].startswith(f"| WrapCandy ‡ | demo | H2: gaze vs none | {side_gaze:.2f} |"), "the side study's rows"
+    assert "‡ WrapCandy's whole study" in project and "(docs/results-wrapcandy-recollected/README.md)" in project
+    assert "100demos" not in project, "E1's rows stay on its own page"
+
+    (recollected / "WrapCandy" / "gaze-demo-s0.csv").write_text(
+        "task,setting,goal_source,seed,episode,initial_state,success,subtasks_done,steps\nWrapCandy,gaze,demo,0,0\n")
+    result = subprocess.run([*report, str(study)], capture_output=True, text=True, check=False, cwd=tmp_path)
+    assert result.returncode == 2 and "gaze-demo-s0.csv: episode row '0': expected whole numbers" in result.stderr
+    assert "Traceback" not in result.stderr and readme.read_text() == project, "a bad side file changes nothing"
+
+
+def test_a_side_studys_plan_names_the_studys_tasks_and_settings():
+    from gazegoal.study import SIDE_STUDIES, SideStudy
+
+    assert all(study.tasks and study.settings for study in SIDE_STUDIES.values())
+    with pytest.raises(ValueError, match=r"SideStudy 'E9': expected settings from gaze, .*got \['fixedH10'\]"):
+        SideStudy("E9", ("OpenCap",), ("gaze", "fixedH10"))  # a flag's spelling, not the setting's name
 
 
 def test_a_results_chart_takes_each_seeds_rate_and_refuses_the_tables_string(tmp_path):

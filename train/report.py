@@ -12,9 +12,10 @@ hypothesis whose settings have not both run is listed as not run. The paired com
 have run also replace the block between the HEADLINE lines of ``--readme`` (the project's README).
 An exploratory goal source (``gazegoal.study.EXPLORATORY``) gets its section and differences but
 no verdict, no headline row and no place in the grid.
-A side study (docs/results-<name>, ``gazegoal.study.SIDE_STUDIES``) gets its own page and the grid of
-its own plan; the files of one whose comparisons join the headline (WrapCandy's study on its data
-collected again) are read from beside the study's folder whenever the study's page is made.
+A side study (docs/results-<name>) gets its own page and writes no headline; one that
+``gazegoal.study.SIDE_STUDIES`` knows gets the grid of its plan too, and the files of one whose
+comparisons join the headline (WrapCandy's study on its data collected again) are read from beside
+the study's folder whenever the study's page writes the headline.
 Runs trained and evaluated again on another machine (``--reruns``, in the same layout) get their
 own page: each beside its first evaluation, which the study's page keeps.
 Nothing here trains or rolls out: the pages are a function of the committed files.
@@ -164,10 +165,11 @@ def comparisons(rows: list[dict], runs: list[dict], task: str, source: str, resa
 
 def grid(rows: list[dict], plan: SideStudy | None = None) -> list[str]:
     """What of the study (or of a side study's ``plan``) has run: per task and goal source, each
-    setting's training seeds against those planned ("-" where it plans none), and how many of D's
-    perturbations have all theirs."""
+    setting's training seeds against those planned ("-" where it plans none: "2/-" where two ran
+    anyway), and how many of D's perturbations have all theirs."""
     settings = GROUPS["all"]
     tasks, planned_settings = (plan.tasks, plan.settings) if plan else (TASKS, [*settings, *PERTURBATIONS])
+    tasks = in_order({*tasks, *(r["task"] for r in rows)}, TASKS)  # a task run outside the plan shows too
     dose_planned = [s for s in PERTURBATIONS if s in planned_settings]
     lines = ["| task | goals | " + " | ".join(settings) + " | D: perturbations |", "|---" * (len(settings) + 3) + "|"]
     runs = planned = 0
@@ -178,8 +180,8 @@ def grid(rows: list[dict], plan: SideStudy | None = None) -> list[str]:
             runs += sum(min(done, wanted) for done, wanted in seeds.values())
             planned += sum(wanted for _, wanted in seeds.values())
             dose = sum(seeds[s][0] >= seeds[s][1] for s in dose_planned)
-            lines.append(f"| {task} | {source} | " + " | ".join(f"{seeds[s][0]}/{seeds[s][1]}" if seeds[s][1] else "-"
-                                                                for s in settings)
+            lines.append(f"| {task} | {source} | " + " | ".join(f"{seeds[s][0]}/{seeds[s][1] or '-'}" if any(seeds[s])
+                                                                else "-" for s in settings)
                          + (f" | {dose}/{len(dose_planned)} |" if dose_planned else " | - |"))
     return [*lines, "", f"{runs} of the {planned} planned runs (a setting's training seed with one goal source) "
             "have been evaluated; a learned-goal run evaluates the demo-goal run's policy again, so only the demo-goal "
@@ -188,26 +190,29 @@ def grid(rows: list[dict], plan: SideStudy | None = None) -> list[str]:
 
 def headline_side_studies(results: Path, resamples: int) -> list[dict]:
     """The comparisons of each side study beside ``results`` whose rows join the headline
-    (:data:`SIDE_STUDIES`), each marked with its folder (``side``)."""
+    (:data:`SIDE_STUDIES`), each marked with its folder (``side``); an error names the folder."""
     out = []
     for name, study in SIDE_STUDIES.items():
         folder = results.parent / name
         if not (study.headline and folder.is_dir()):
             continue
-        rows, runs = load_episode_rows(folder), load_runs(folder)
-        out += [c | {"side": name} for task in study.tasks for source in SOURCES
-                for c in comparisons(rows, runs, task, source, resamples) if c["seeds"]]
+        try:
+            rows, runs = load_episode_rows(folder), load_runs(folder)
+            out += [c | {"side": name} for task in study.tasks for source in SOURCES
+                    for c in comparisons(rows, runs, task, source, resamples) if c["seeds"]]
+        except (KeyError, ValueError) as exc:
+            raise ValueError(f"{folder} (a side study the headline quotes): {exc}") from None
     return out
 
 
 def headline(tested: list[dict], docs: str) -> list[str]:
     """The README's table of the paired comparisons that have run, a side study's (``side``) after
-    the study's own of its task, and the footnotes under it; ``docs``: the folder of the study's
-    pages as seen from the README."""
+    the study's own of its task, and the footnotes under it; ``docs``: the folder that holds
+    hypotheses.md and the results folders, as seen from the README."""
     mark = {"learned": "learned †"}
     sides = {name: "‡" * (i + 1) for i, name in enumerate(dict.fromkeys(c["side"] for c in tested if c.get("side")))}
-    order = list(TASKS)
-    tested = sorted(tested, key=lambda c: (order.index(c["task"]), list(sides).index(c["side"]) + 1 if "side" in c else 0))
+    tasks = in_order({c["task"] for c in tested}, TASKS)
+    tested = sorted(tested, key=lambda c: (tasks.index(c["task"]), list(sides).index(c["side"]) + 1 if "side" in c else 0))
     table = ["| task | goals | hypothesis | gaze | X | gaze - X (95 % CI) | seeds | verdict |",
              "| --- | --- | --- | --- | --- | --- | --- | --- |",
              *[f"| {c['task']}{' ' + sides[c['side']] if 'side' in c else ''} | {mark.get(c['source'], c['source'])} | "
@@ -282,6 +287,7 @@ def main(argv: list[str] | None = None) -> int:
     hypotheses = results.parent / "hypotheses.md"
     try:
         rows, runs = load_episode_rows(results), load_runs(results)
+        quoted = headline_side_studies(results, config.resamples) if readme and not side else []
     except (OSError, ValueError) as exc:
         print(f"report.py: error: {exc}", file=sys.stderr)
         return 2
@@ -341,8 +347,7 @@ def main(argv: list[str] | None = None) -> int:
         lines[4:4] = ["![paired differences](differences.png)", ""]
     try:
         if readme:
-            quoted = tested + headline_side_studies(results, config.resamples)
-            replace_block(Path(readme), headline(quoted, relpath(results.parent, Path(readme).parent)))
+            replace_block(Path(readme), headline(tested + quoted, relpath(results.parent, Path(readme).parent)))
     except (OSError, ValueError) as exc:
         print(f"report.py: error: {exc}", file=sys.stderr)
         return 2
