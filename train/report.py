@@ -210,7 +210,7 @@ def headline(tested: list[dict], docs: str) -> list[str]:
     the study's own of its task, and the footnotes under it; ``docs``: the folder that holds
     hypotheses.md and the results folders, as seen from the README."""
     mark = {"learned": "learned †"}
-    sides = {name: "‡" * (i + 1) for i, name in enumerate(dict.fromkeys(c["side"] for c in tested if c.get("side")))}
+    sides = {name: "‡" * (i + 1) for i, name in enumerate(dict.fromkeys(c["side"] for c in tested if "side" in c))}
     tasks = in_order({c["task"] for c in tested}, TASKS)
     tested = sorted(tested, key=lambda c: (tasks.index(c["task"]), list(sides).index(c["side"]) + 1 if "side" in c else 0))
     table = ["| task | goals | hypothesis | gaze | X | gaze - X (95 % CI) | seeds | verdict |",
