@@ -8,8 +8,9 @@ setting, goal source and training seed) and writes, per task and goal source, ea
 success (95 % Wilson interval, per training seed, sub-tasks done), then for each hypothesis of
 docs/hypotheses.md the paired difference gaze - X over the training seeds both settings have, its
 95 % interval from a two-level bootstrap (seeds, then initial states) and its verdict. A
-hypothesis whose settings have not both run is listed as not run. The paired comparisons that
-have run also replace the block between the HEADLINE lines of ``--readme`` (the project's README).
+hypothesis whose settings have not both run is listed as not run (on a side study's page, only
+one whose two settings its plan holds). The paired comparisons that have run also replace the
+block between the HEADLINE lines of ``--readme`` (the project's README).
 An exploratory goal source (``gazegoal.study.EXPLORATORY``) gets its section and differences but
 no verdict, no headline row and no place in the grid.
 A side study (docs/results-<name>) gets its own page and writes no headline; one that
@@ -136,13 +137,16 @@ def success_rate(rows: list[dict], task: str, setting: str, source: str, seeds) 
     return float(np.mean([ok for seed in seeds for ok in per_seed[seed].values()]))
 
 
-def comparisons(rows: list[dict], runs: list[dict], task: str, source: str, resamples: int) -> list[dict]:
-    """Each hypothesis that applies to ``task``: X, the seeds paired, the two settings' success over
-    them, gaze - X with its bootstrap interval, the spread of the per-seed differences and the
-    verdict, interim below the hypothesis' replication (``seeds`` 0 when not both have run)."""
+def comparisons(rows: list[dict], runs: list[dict], task: str, source: str, resamples: int,
+                plan: SideStudy | None = None) -> list[dict]:
+    """Each hypothesis that applies to ``task`` (and, for a side study's ``plan``, whose two sides it
+    plans): X, the seeds paired, the two settings' success over them, gaze - X with its bootstrap
+    interval, the spread of the per-seed differences and the verdict, interim below the hypothesis'
+    replication (``seeds`` 0 when not both have run)."""
     out = []
     for h in HYPOTHESES:
-        if not h.applies(task):
+        if not h.applies(task) or plan and not ("gaze" in plan.settings and
+                                                 any(h.compares(s) for s in plan.settings if s != "gaze")):
             continue
         against = best_fixed(runs, task) if h.against == "best fixed" else h.against
         diffs = paired(rows, task, source, "gaze", against) if against else {}
@@ -199,7 +203,7 @@ def headline_side_studies(results: Path, resamples: int) -> list[dict]:
         try:
             rows, runs = load_episode_rows(folder), load_runs(folder)
             out += [c | {"side": name} for task in study.tasks for source in SOURCES
-                    for c in comparisons(rows, runs, task, source, resamples) if c["seeds"]]
+                    for c in comparisons(rows, runs, task, source, resamples, study) if c["seeds"]]
         except (KeyError, ValueError) as exc:
             raise ValueError(f"{folder} (a side study the headline quotes): {exc}") from None
     return out
@@ -323,7 +327,7 @@ def main(argv: list[str] | None = None) -> int:
                       *table, "", f"![{task} {source}]({chart})", "",
                       "| hypothesis | X | seeds paired | gaze - X | 95 % CI | sd over seeds | margin | verdict |",
                       "|---|---|---|---|---|---|---|---|"]
-            for c in comparisons(rows, runs, task, source, config.resamples):
+            for c in comparisons(rows, runs, task, source, config.resamples, plan):
                 if question:  # only what has run, and no verdict
                     if not c["seeds"]:
                         continue
