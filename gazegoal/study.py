@@ -124,9 +124,10 @@ class Hypothesis:
     def applies(self, task: str) -> bool:
         return not self.tasks or task in self.tasks
 
-    def compares(self, setting: str) -> bool:
-        """Whether ``setting`` is one side of this hypothesis (every fixed horizon is a candidate for H1)."""
-        return setting in ("gaze", self.against) or (self.against == "best fixed" and setting in FIXED)
+    @property
+    def sides(self) -> tuple[str, ...]:
+        """The settings its two sides are drawn from (every fixed horizon is a candidate for H1)."""
+        return ("gaze", *FIXED) if self.against == "best fixed" else ("gaze", self.against)
 
 
 HYPOTHESES = (
@@ -141,7 +142,7 @@ HYPOTHESES = (
 def seeds_planned(task: str, setting: str) -> int:
     """The training seeds ``setting`` runs with on ``task``: the most any hypothesis comparing it
     there needs; :data:`SEEDS` for the rest (D's perturbations, a setting no hypothesis claims on that task)."""
-    return max((h.seeds_required(task) for h in HYPOTHESES if h.applies(task) and h.compares(setting)), default=SEEDS)
+    return max((h.seeds_required(task) for h in HYPOTHESES if h.applies(task) and setting in h.sides), default=SEEDS)
 
 
 def episode_file(results: Path, task: str, setting: str, goal_source: str, seed: int) -> Path:

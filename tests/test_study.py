@@ -211,9 +211,10 @@ def test_a_side_study_known_to_the_study_gets_the_grid_of_its_plan_and_may_join_
     assert "| OpenCap | demo | 2/5 | - | 1/- | - | 0/5 | - | - | 0/5 | - |" in e1_page, \
         "E1 plans gaze, fixed H=10 and none at 5 seeds and no D; its oracle run is shown outside the plan"
     assert "| MoveFlask |" not in e1_page and "\n2 of the 30 planned runs" in e1_page
-    assert "| H1 | best fixed | 0 |" in e1_page and "| H2 | none | 0 |" in e1_page, "E1 plans gaze vs fixed and none"
-    assert "| H3 |" not in e1_page and "| H4 |" not in e1_page, \
-        "a hypothesis outside the side study's plan is not listed, though its oracle run is there to pair"
+    assert "| H2 | none | 0 |" in e1_page, "E1 plans gaze and none"
+    assert "| H1 |" not in e1_page and "| H3 |" not in e1_page and "| H4 |" not in e1_page, \
+        "a hypothesis outside the side study's plan is not listed (H1 needs every fixed horizon, E1 plans one), " \
+        "though its oracle run is there to pair"
     assert "| WrapCandy | learned | 0/5 | 0/3 | 0/5 |" in (recollected / "README.md").read_text()
     assert "[results-wrapcandy-recollected](../results-wrapcandy-recollected/README.md)" in \
         (study / "README.md").read_text(), "the study's page links the side studies beside it"

@@ -9,7 +9,7 @@ success (95 % Wilson interval, per training seed, sub-tasks done), then for each
 docs/hypotheses.md the paired difference gaze - X over the training seeds both settings have, its
 95 % interval from a two-level bootstrap (seeds, then initial states) and its verdict. A
 hypothesis whose settings have not both run is listed as not run (on a side study's page, only
-one whose two settings its plan holds). The paired comparisons that have run also replace the
+one whose settings its plan holds). The paired comparisons that have run also replace the
 block between the HEADLINE lines of ``--readme`` (the project's README).
 An exploratory goal source (``gazegoal.study.EXPLORATORY``) gets its section and differences but
 no verdict, no headline row and no place in the grid.
@@ -139,14 +139,13 @@ def success_rate(rows: list[dict], task: str, setting: str, source: str, seeds) 
 
 def comparisons(rows: list[dict], runs: list[dict], task: str, source: str, resamples: int,
                 plan: SideStudy | None = None) -> list[dict]:
-    """Each hypothesis that applies to ``task`` (and, for a side study's ``plan``, whose two sides it
-    plans): X, the seeds paired, the two settings' success over them, gaze - X with its bootstrap
-    interval, the spread of the per-seed differences and the verdict, interim below the hypothesis'
-    replication (``seeds`` 0 when not both have run)."""
+    """Each hypothesis that applies to ``task`` (and, for a side study's ``plan``, whose settings it
+    plans: H1 needs every fixed horizon): X, the seeds paired, the two settings' success over them,
+    gaze - X with its bootstrap interval, the spread of the per-seed differences and the verdict,
+    interim below the hypothesis' replication (``seeds`` 0 when not both have run)."""
     out = []
     for h in HYPOTHESES:
-        if not h.applies(task) or plan and not ("gaze" in plan.settings and
-                                                 any(h.compares(s) for s in plan.settings if s != "gaze")):
+        if not h.applies(task) or plan and not set(h.sides) <= set(plan.settings):
             continue
         against = best_fixed(runs, task) if h.against == "best fixed" else h.against
         diffs = paired(rows, task, source, "gaze", against) if against else {}
