@@ -63,6 +63,11 @@ def test_compare_trains_each_setting_on_its_own_segmentation_and_resumes(dataset
     assert "goal source learned" in (tmp_path / "learned" / "results.md").read_text()
     assert len(list(out.glob("*/*/eval-*/metrics.json"))) == 6
 
+    more = compare(*flags, "--settings", "none", "--first-seed", "1")
+    assert more.returncode == 0 and more.stdout.count("train NLL") == 1, "seed 1 alone is trained"
+    seeds = sorted(json.loads(m.read_text())["args"]["seed"] for m in (out / "none").glob("*/eval-demo-*/metrics.json"))
+    assert seeds == [0, 1]
+
     # the study's rows: one file per run, each episode's initial state its placement's seed
     with h5py.File(test) as f:
         test_seed = int(f["data/demo_0"].attrs["seed"])

@@ -65,6 +65,8 @@ class StudyConfig:
                                "group: all (docs/hypotheses.md's settings: neither gaze-w5 nor the dose-response's), "
                                "dose (oracle and its perturbations)")
     seeds: int = arg(SEEDS, "training seeds per setting (0, 1, ...)")
+    first_seed: int = arg(0, "the first of them: --first-seed 3 --seeds 2 trains seeds 3 and 4 (more seeds for a study "
+                             "whose earlier runs are elsewhere; a run's name and weights depend on its seed alone)")
     out: str = arg("", "folder of the results files; default runs/compare-<task>")
     runs: str = arg("", "folder of the bc.py runs and segmented copies; default --out")
     ray: str = arg("", "run the grid as Ray tasks, one per run: --ray (a local instance) or --ray ADDRESS (a "
@@ -93,6 +95,8 @@ def parse_args(argv: list[str] | None = None) -> tuple[StudyConfig, TrainConfig]
         parser.error(f"--settings: expected names from {', '.join(known)} or {' or '.join(GROUPS)}, got {sorted(unknown)}")
     if study.seeds < 1:
         parser.error(f"--seeds: expected an integer >= 1, got {study.seeds}")
+    if study.first_seed < 0:
+        parser.error(f"--first-seed: expected an integer >= 0, got {study.first_seed}")
     if base.eval_episodes < 1:
         parser.error(f"--eval-episodes: expected an integer >= 1 (a study compares evaluations), got {base.eval_episodes}")
     study.out = study.out or f"runs/compare-{base.task.lower()}"
@@ -127,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
         # every run's configuration is checked, and the cluster joined, before any work
         grid = [(name, replace(base, **SETTINGS[name], seed=seed, dataset=str(data_of[name]),
                                test_dataset=str(test_of[name]), out=str(runs / key(name))))
-                for name in chosen for seed in range(study.seeds)]
+                for name in chosen for seed in range(study.first_seed, study.first_seed + study.seeds)]
         if study.ray:
             connect(study.ray)
         else:
