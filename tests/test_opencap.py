@@ -288,36 +288,37 @@ def test_segment_command_writes_only_the_boundaries(dataset, tmp_path, capsys):
     assert report.exists()
 
 
-def test_segment_with_random_weight_clip_features(dataset, tmp_path):
-    from gazegoal.cli import main
-
-    path, _ = dataset
-    copy = tmp_path / "feat.hdf5"
-    copy.write_bytes(path.read_bytes())
-    assert main(["segment", str(copy), "--clip-pretrained", "none", "--window", "10"]) == 0
-    with h5py.File(copy) as f:
-        for key in demo_keys(f):
-            assert "subtask_boundaries" in f["data"][key]
-
-
 def test_ablate_sweep_and_plot_commands(dataset, tmp_path, capsys):
     """Every Table I row, the feature rows from a local checkpoint file (random weights written
-    here: the model hub is out of reach), through the loading code a user's real checkpoint takes."""
+    here: the model hub is out of reach), through the loading code a user's real checkpoint takes;
+    then segment with the same features (read from the cache: CLIP on CPU is the slow part)."""
     import open_clip
     import torch
 
     from gazegoal.cli import main
     from gazegoal.features import MODEL
+    from gazegoal.pipeline import feature_cache_dir
 
     path, _ = dataset
+    copy = tmp_path / "feat.hdf5"
+    copy.write_bytes(path.read_bytes())
     checkpoint = tmp_path / "clip.pt"
     torch.save(open_clip.create_model(MODEL).state_dict(), checkpoint)
-    assert main(["ablate", str(path), "--clip-pretrained", str(checkpoint), "--window", "10", "--theta-pos", str(THETA_POS_TWO_DEMOS),
+    assert main(["ablate", str(copy), "--clip-pretrained", str(checkpoint), "--window", "10", "--theta-pos", str(THETA_POS_TWO_DEMOS),
                  "--csv", str(tmp_path / "t.csv")]) == 0
     table = capsys.readouterr().out
     for method in ("ours", "w/o refine", "w/o feat", "w/o pos, refine", "KernelCPD", "Binseg", "uniform", "fixed H=10"):
         assert f"| {method} |" in table
     assert "| w/o feat | 0 / 2 [2] | 0 / 110 (0%) |" in table  # position only finds both oracle transitions
+    cached = sorted(feature_cache_dir(copy).iterdir())
+    assert len(cached) == 2, "one cache entry per demo"
+    with h5py.File(copy) as f:
+        assert not any("subtask_boundaries" in f["data"][key] for key in demo_keys(f)), "ablate writes nothing"
+    assert main(["segment", str(copy), "--clip-pretrained", str(checkpoint), "--window", "10"]) == 0
+    assert sorted(feature_cache_dir(copy).iterdir()) == cached, "segment reads the features ablate computed"
+    capsys.readouterr()
+    with h5py.File(copy) as f:
+        assert all("subtask_boundaries" in f["data"][key] for key in demo_keys(f))
     assert main(["ablate", str(path), "--position-only", "--no-peers", "--clip-pretrained", "missing.pt"]) == 0
     assert set(line.split(" |")[0] for line in capsys.readouterr().out.splitlines()[3:]) == {
         "| w/o feat", "| w/o feat, refine", "| true transitions"}
