@@ -4,6 +4,7 @@ on one dataset.
     python train/compare.py                          # OpenCap: all settings, fixed horizons 5/10/20, 3 seeds
     python train/compare.py --task MoveFlask --settings gaze,gaze-w5,oracle,fixedH10,none
     python train/compare.py --settings dose           # the dose-response: true boundaries moved, one missing or extra
+    python train/compare.py --first-seed 3 --seeds 2  # seeds 3 and 4 alone, beside seeds 0-2 run elsewhere
     python train/compare.py --help                   # every flag: the study's own and bc.py's
 
 Writes ``results.csv``, ``results.md`` and ``results.png`` (success with 95 % Wilson intervals)
@@ -64,9 +65,9 @@ class StudyConfig:
     settings: str = arg("all", "comma-separated names from SETTINGS (spaces and '=' dropped: fixedH10, oracle+5), or a "
                                "group: all (docs/hypotheses.md's settings: neither gaze-w5 nor the dose-response's), "
                                "dose (oracle and its perturbations)")
-    seeds: int = arg(SEEDS, "training seeds per setting (0, 1, ...)")
-    first_seed: int = arg(0, "the first of them: --first-seed 3 --seeds 2 trains seeds 3 and 4 (more seeds for a study "
-                             "whose earlier runs are elsewhere; a run's name and weights depend on its seed alone)")
+    seeds: int = arg(SEEDS, "training seeds per setting, counted from --first-seed (0, 1, ... by default)")
+    first_seed: int = arg(0, "the first training seed: --first-seed 3 --seeds 2 trains seeds 3 and 4 (more seeds for a "
+                             "study whose earlier runs are elsewhere; a run's name and weights depend on its seed alone)")
     out: str = arg("", "folder of the results files; default runs/compare-<task>")
     runs: str = arg("", "folder of the bc.py runs and segmented copies; default --out")
     ray: str = arg("", "run the grid as Ray tasks, one per run: --ray (a local instance) or --ray ADDRESS (a "
