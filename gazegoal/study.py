@@ -1,6 +1,6 @@
 """The downstream study (docs/hypotheses.md): its settings and hypotheses, every evaluated episode
-as one row of a per-run CSV, paired differences between settings with a two-level bootstrap over
-training seeds and initial states, and the verdict each hypothesis gets from its interval.
+as one row of a per-run CSV, and paired differences between settings, which
+:mod:`gazegoal.intervals` turns into an interval and a verdict.
 
 Files, under one results folder (``docs/results/`` for the study)::
 
@@ -13,19 +13,13 @@ run's row names the machines; rows of runs made before 2026-12-19 leave them bla
 
 A pair of settings is compared on the training seeds both have, episode by episode: the same
 training seed, episode index and initial state (a mismatch is refused, not averaged over).
-
-    >>> diffs = {0: np.array([1, 0, 1, 0]), 1: np.array([1, 1, 0, 1])}   # gaze - X, per seed and episode
-    >>> mean, low, high = bootstrap(diffs, resamples=2000)
-    >>> round(mean, 3), low <= mean <= high
-    (0.625, True)
-    >>> verdict(0.05, 0.30, 0.0), verdict(-0.2, 0.1, 0.0), verdict(-0.30, -0.12, -0.10)
-    ('supported', 'undetermined', 'refuted')
 """
 
 from __future__ import annotations
 
 import csv
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +33,6 @@ EPISODE_FIELDS = ("task", "setting", "goal_source", "seed", "episode", "initial_
                   "steps")
 RUN_FIELDS = ("task", "setting", "goal_source", "seed", "run", "kept_epoch", "select_success", "select_progress",
               "trained_on", "evaluated_on")
-RESAMPLES = 10_000
 # the lines around the headline table that train/report.py writes into the project's README
 HEADLINE = ("<!-- headline: train/report.py writes the table below; do not edit by hand -->", "<!-- /headline -->")
 # the study's settings: what each fixes in its runs (TrainConfig fields), in the order pages list them
@@ -251,57 +244,45 @@ def paired(rows: list[dict], task: str, goal_source: str, a: str, b: str) -> dic
     return diffs
 
 
-def bootstrap(diffs: dict[int, np.ndarray], resamples: int = RESAMPLES, confidence: float = 0.95,
-              seed: int = 0) -> tuple[float, float, float]:
-    """The mean paired difference (over seeds of each seed's mean) and its percentile interval from
-    a two-level bootstrap: training seeds resampled with replacement, then each drawn seed's
-    episodes resampled with replacement."""
-    groups = list(diffs.values())
-    if not groups or any(len(g) == 0 for g in groups):
-        raise ValueError("bootstrap: expected at least one seed with episodes")
-    rng = np.random.default_rng(seed)
-    picks = rng.integers(0, len(groups), size=(resamples, len(groups)))
-    slot_means = np.empty(picks.shape)
-    for g, group in enumerate(groups):
-        drawn = picks == g
-        episodes = rng.integers(0, len(group), size=(int(drawn.sum()), len(group)))
-        slot_means[drawn] = group[episodes].mean(1)
-    alpha = (1 - confidence) / 2
-    low, high = np.quantile(slot_means.mean(1), [alpha, 1 - alpha])
-    return float(np.mean([g.mean() for g in groups])), float(low), float(high)
-
-
-def verdict(low: float, high: float, margin: float) -> str:
-    """docs/hypotheses.md's rule: the interval wholly above the margin supports, wholly below refutes."""
-    if low > margin:
-        return "supported"
-    if high < margin:
-        return "refuted"
-    return "undetermined"
-
-
-def selection_scores(runs: list[dict], task: str) -> dict[str, dict[int, tuple[float, float]]]:
+def selection_scores(runs: list[dict], task: str) -> dict[str, dict[int, tuple[Fraction, Fraction]]]:
     """Per fixed horizon that has run on ``task``, per training seed, its kept checkpoint's selection
-    success and sub-tasks done (validation demos with their own goals, never the test episodes). A
-    seed counts once: its learned-goal row evaluates the same policy as its demo-goal row."""
-    scores: dict[str, dict[int, tuple[float, float]]] = {}
+    success and sub-tasks done (validation demos with their own goals, never the test episodes), as
+    exact fractions of the selection's own counts, so that equal scores compare equal. A seed counts
+    once: its learned-goal row evaluates the same policy as its demo-goal row."""
+    scores: dict[str, dict[int, tuple[Fraction, Fraction]]] = {}
     for r in runs:
         if r["task"] == task and r["setting"] in FIXED and r["select_success"] not in ("", None):
-            scores.setdefault(r["setting"], {})[int(r["seed"])] = (float(r["select_success"]),
-                                                                   float(r["select_progress"]))
+            scores.setdefault(r["setting"], {})[int(r["seed"])] = (Fraction(str(r["select_success"])),
+                                                                   Fraction(str(r["select_progress"])))
     return scores
 
 
-def best_fixed(runs: list[dict], task: str) -> str | None:
-    """The fixed horizon whose selection rollouts succeeded most on average over its seeds (one
-    choice for both goal sources), ties broken by sub-tasks done there, then by the shorter horizon;
-    None until every one of them has run (H1 is against the best of all three, never of those that
-    happen to have run)."""
+def fixed_ranking(runs: list[dict], task: str) -> list[tuple[str, tuple[Fraction, Fraction]]]:
+    """The fixed horizons best first, each with its mean selection (success, sub-tasks done) over its
+    seeds: more success first, then more sub-tasks done, then the shorter horizon (docs/hypotheses.md's
+    tie rule, on exact means); empty until every horizon has run (H1 is against the best of all
+    three, never of those that happen to have run)."""
     scores = selection_scores(runs, task)
     if len(scores) < len(FIXED):
-        return None
-    means = {setting: tuple(np.mean(list(scores[setting].values()), axis=0)) for setting in FIXED}
-    return max(means, key=means.get)
+        return []
+    means = {setting: tuple(sum(v[i] for v in scores[setting].values()) / len(scores[setting]) for i in (0, 1))
+             for setting in FIXED}
+    return sorted(means.items(), key=lambda item: (-item[1][0], -item[1][1], FIXED.index(item[0])))
+
+
+def best_fixed(runs: list[dict], task: str) -> str | None:
+    """H1's fixed horizon on ``task`` (:func:`fixed_ranking`'s first), one choice for both goal
+    sources: selection rollouts run on the validation demos with their own goals; None until every
+    horizon has run."""
+    ranking = fixed_ranking(runs, task)
+    return ranking[0][0] if ranking else None
+
+
+def tied_with_best(runs: list[dict], task: str) -> list[str]:
+    """The fixed horizons whose selection scores equal the best's exactly (the tie rule chose
+    between them)."""
+    ranking = fixed_ranking(runs, task)
+    return [setting for setting, score in ranking[1:] if score == ranking[0][1]]
 
 
 def fixed_seeds(runs: list[dict], task: str) -> int:

@@ -1,4 +1,5 @@
-"""The study's analysis (gazegoal.study, train/report.py): pairing, the two-level bootstrap, verdicts."""
+"""The study's analysis (gazegoal.study, gazegoal.intervals, train/report.py): pairing, the interval
+over training seeds and its calibration, verdicts, Holm's correction, H1's comparator."""
 
 import subprocess
 import sys
@@ -7,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gazegoal.study import (HEADLINE, best_fixed, bootstrap, fixed_seeds, load_episode_rows, paired, verdict,
-                            write_run)
+from gazegoal.intervals import ALPHA, Design, holm, seed_interval, simulate, t_bounds, verdict
+from gazegoal.study import HEADLINE, best_fixed, fixed_seeds, load_episode_rows, paired, tied_with_best, write_run
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -22,23 +23,43 @@ def simulated_run(results, setting, seed, rate, rng, episodes=20, source="demo",
                               "select_progress": 1.0})
 
 
-def test_the_bootstrap_interval_covers_the_true_difference_about_95_percent_of_the_time():
-    """Studies simulated with seed-level variation (each seed's rate drawn around the setting's):
-    the two-level interval must cover the true difference at close to its nominal rate, where an
-    episode-only bootstrap would be too narrow."""
-    rng = np.random.default_rng(0)
-    covered, narrow = 0, 0
-    for _ in range(200):
-        seed_effect = rng.normal(0.2, 0.15, size=5)  # true mean difference 0.2
-        diffs = {s: (rng.random(50) < 0.4 + seed_effect[s]).astype(int) - (rng.random(50) < 0.4).astype(int)
-                 for s in range(5)}
-        _, low, high = bootstrap(diffs, resamples=1000, seed=int(rng.integers(1 << 30)))
-        covered += low <= 0.2 <= high
-        pooled = np.concatenate(list(diffs.values()))
-        means = [rng.choice(pooled, len(pooled)).mean() for _ in range(300)]
-        narrow += np.quantile(means, 0.025) <= 0.2 <= np.quantile(means, 0.975)
-    assert 0.88 <= covered / 200 <= 0.99, covered
-    assert narrow < covered, "pooling episodes ignores the seeds' spread"
+def test_the_seed_interval_covers_the_true_difference_at_its_level_on_the_studys_design():
+    """Simulated studies of the study's shape (5 seeds x 50 paired episodes, seeds spreading 0.15):
+    a 95 % interval covers the true difference 93-97 % of the time (Monte Carlo error 0.5 %), where
+    resampling 5 seeds (the first interval) or pooling the episodes would be too narrow."""
+    design = Design(seeds=5, effect=0.1, sigma=0.15, base=0.7)
+    counts = simulate(design, 2000, np.random.default_rng(0))
+    means = (counts[..., 0] - counts[..., 1]) / design.episodes
+    _, low, high = t_bounds(means, confidence=0.95)
+    covered = np.mean((low <= design.effect) & (design.effect <= high))
+    assert 0.93 <= covered <= 0.97, covered
+    only_a, only_b, n = counts[..., 0].sum(-1), counts[..., 1].sum(-1), design.seeds * design.episodes
+    mean = (only_a - only_b) / n  # the episodes pooled, as if independent
+    half = 1.96 * np.sqrt(((only_a + only_b) / n - mean**2) / n)
+    assert np.mean(np.abs(mean - design.effect) <= half) < covered - 0.1, \
+        "an interval that ignores the seeds' spread is too narrow"
+
+
+def test_the_rule_does_not_support_a_difference_at_its_margin_more_often_than_it_may():
+    """At the calibration's worst design (H3's margin -0.10 near the ceiling, seeds spreading 0.30)
+    the rule's interval calls the null "supported" at most 2.5 % of the time (+ 3 Monte Carlo
+    errors), where a 95 % t-interval does so 3.4 % of the time; and one known null study (every seed
+    with the same successes in both settings) is not supported at margin 0."""
+    design = Design(seeds=5, effect=-0.10, sigma=0.30, base=0.99)
+    counts = simulate(design, 20_000, np.random.default_rng(1))
+    means = (counts[..., 0] - counts[..., 1]) / design.episodes
+    assert np.mean(t_bounds(means)[1] > design.effect) <= 0.025 + 3 * 0.0011
+    assert np.mean(t_bounds(means, confidence=0.95)[1] > design.effect) > 0.03, "why the level is 97 %, not 95 %"
+    null = {seed: np.r_[np.ones(seed + 3), -np.ones(seed + 3), np.zeros(40)] for seed in range(5)}
+    iv = seed_interval(null)
+    assert iv.mean == 0 and verdict(iv.low, iv.high, 0.0) == "undetermined" and iv.p_above(0.0) >= ALPHA
+    assert seed_interval({0: np.ones(50)}).low == -1, "one seed says nothing about the spread between seeds"
+
+
+def test_holm_adjusts_a_familys_p_values_step_down():
+    assert holm([0.01, 0.04, 0.03]) == [0.03, 0.06, 0.06]
+    assert holm([0.012, 0.2, 0.001]) == [0.024, 0.2, 0.003], "the smallest times 3, the next times 2, monotone"
+    assert holm([]) == []
 
 
 def test_verdicts_follow_the_interval_and_the_margin():
@@ -60,6 +81,13 @@ def test_h1s_fixed_horizon_is_chosen_by_selection_once_all_three_have_run():
     assert best_fixed(runs, "WrapCandy") is None
     tied = [run("fixed H=5", 0, 0.8, 1.8), run("fixed H=10", 0, 0.8, 1.9), run("fixed H=20", 0, 0.8, 1.9)]
     assert best_fixed(tied, "OpenCap") == "fixed H=10", "ties: more sub-tasks done, then the shorter horizon"
+    assert tied_with_best(tied, "OpenCap") == ["fixed H=20"]
+    # MoveFlask's selection scores: equal means over 3 seeds whose float sums differ in the last bit
+    exact = [run("fixed H=5", s, v, v + 1) for s, v in enumerate((1.0, 0.9, 0.7))] + \
+        [run("fixed H=20", s, v, v + 1) for s, v in enumerate((0.8, 0.8, 1.0))] + [run("fixed H=10", 0, 0.5)]
+    assert np.mean([0.8, 0.8, 1.0]) > np.mean([1.0, 0.9, 0.7]), "float rounding would choose H = 20"
+    assert best_fixed(exact, "OpenCap") == "fixed H=5" and tied_with_best(exact, "OpenCap") == ["fixed H=20"], \
+        "an exact tie goes to the shorter horizon, and the other is named"
     once = [run("fixed H=5", 0, 0.9), run("fixed H=5", 0, 0.9, source="learned"), run("fixed H=5", 1, 0.1),
             run("fixed H=10", 0, 0.6), run("fixed H=20", 0, 0.55), run("fixed H=20", 1, 0.55)]
     assert best_fixed(once, "OpenCap") == "fixed H=10", "a seed's learned-goal row is the same policy: counted once"
@@ -75,7 +103,8 @@ def test_settings_are_paired_by_seed_and_initial_state_and_a_mismatch_is_refused
     rows = load_episode_rows(tmp_path)
     diffs = paired(rows, "OpenCap", "demo", "gaze", "none")
     assert sorted(diffs) == [0, 1, 2] and all((d == 1).all() for d in diffs.values())
-    assert bootstrap(diffs, resamples=500) == (1.0, 1.0, 1.0)
+    iv = seed_interval(diffs)
+    assert (iv.mean, iv.low, iv.high, iv.seed_sd) == (1.0, 1.0, 1.0, 0.0)
     assert sorted(paired(rows, "OpenCap", "demo", "gaze", "oracle")) == [0], "only the seeds both have"
 
     other = tmp_path / "OpenCap" / "oracle-demo-s0.csv"
@@ -101,7 +130,7 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
     readme = tmp_path / "project.md"
     readme.write_text(f"# A project\n\n{HEADLINE[0]}\nan old table\n{HEADLINE[1]}\n\nThe rest.\n")
     report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(tmp_path), "--readme", str(readme)]
-    result = subprocess.run([*report, "--resamples", "500"], capture_output=True, text=True, check=False)
+    result = subprocess.run(report, capture_output=True, text=True, check=False)
     assert result.returncode == 0, result.stderr[-2000:]
     project = readme.read_text()
     assert "an old table" not in project and project.startswith("# A project") and project.endswith("The rest.\n")
@@ -114,11 +143,12 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
     h3 = next(line for line in page.splitlines() if line.startswith("| H3 |"))
     assert h3.endswith("(interim: 3 of 5 seeds) |"), "a verdict before the replication is interim"
     h2 = next(line for line in page.splitlines() if line.startswith("| H2 |"))
-    assert "| 5 |" in h2 and h2.endswith("| supported |")
+    assert "| 5 |" in h2 and h2.endswith("| supported | supported |"), "the verdict, then after Holm's correction"
+    assert "| p above / below margin | Holm-adjusted | verdict | after Holm |" in page
     assert "| H5 | final | 0 |" in page and "not run" in page
     dose = {line.split(" | ")[0][2:]: line for line in page.splitlines() if line.startswith(("| +", "| -"))}
     assert sorted(dose) == ["+20", "+5", "-2", "-5"] and dose["+5"].endswith("| no |") and dose["+20"].endswith("| yes |")
-    assert dose["-5"].endswith("| yes (interim: 1 of 3 seeds) |")
+    assert dose["-5"].endswith("| -1.00 to +1.00 | no (interim: 1 of 3 seeds) |"), "one seed: no spread, no tolerance"
     assert ("earlier: 2 steps (1 shift complete; interim, not counted: -5), "
             "later: 20 steps (2 shifts complete; not monotone: +5 not tolerated).") in page, \
         "the rule's largest tolerated shift at full replication, and a smaller one it does not tolerate"
@@ -154,7 +184,7 @@ def test_runs_trained_again_on_another_machine_are_shown_beside_their_first_eval
     write_run(again, rerun, {"task": "OpenCap", "setting": "oracle", "goal_source": "demo", "seed": 1,
                              "run": "run-oracle-1", "kept_epoch": 59, "trained_on": "AMD EPYC (AVX512)"})
     report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(results), "--readme", "",
-              "--reruns", str(again), "--resamples", "200"]
+              "--reruns", str(again)]
     result = subprocess.run(report, capture_output=True, text=True, check=False)
     assert result.returncode == 0, result.stderr[-2000:]
     page = (again / "README.md").read_text()
@@ -176,7 +206,7 @@ def test_a_side_studys_page_leaves_the_studys_headline_and_reruns_alone(tmp_path
     again.mkdir()
     readme = tmp_path / "README.md"
     readme.write_text(f"# A project\n\n{HEADLINE[0]}\nthe study's table\n{HEADLINE[1]}\n")
-    report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(side), "--resamples", "100"]
+    report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(side)]
     result = subprocess.run(report, capture_output=True, text=True, check=False, cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
     page = (side / "README.md").read_text()
@@ -200,7 +230,7 @@ def test_a_side_study_known_to_the_study_gets_the_grid_of_its_plan_and_may_join_
     simulated_run(e1, "oracle", 0, 0.9, rng)  # a setting E1 does not plan: shown, not counted
     readme = tmp_path / "README.md"
     readme.write_text(f"# A project\n\n{HEADLINE[0]}\nan old table\n{HEADLINE[1]}\n")
-    report = [sys.executable, str(ROOT / "train" / "report.py"), "--resamples", "100", "--results"]
+    report = [sys.executable, str(ROOT / "train" / "report.py"), "--results"]
     for folder in (e1, recollected, study):
         result = subprocess.run([*report, str(folder)], capture_output=True, text=True, check=False, cwd=tmp_path)
         assert result.returncode == 0, result.stderr[-2000:]

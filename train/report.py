@@ -7,9 +7,10 @@ Reads every episode that ``train/compare.py --results docs/results`` wrote (one 
 setting, goal source and training seed) and writes, per task and goal source, each setting's
 success (95 % Wilson interval, per training seed, sub-tasks done), then for each hypothesis of
 docs/hypotheses.md the paired difference gaze - X over the training seeds both settings have, its
-95 % interval from a two-level bootstrap (seeds, then initial states) and its verdict. A
-hypothesis whose settings have not both run is listed as not run (on a side study's page, only
-one whose settings its plan holds). The paired comparisons that have run also replace the
+t-interval over the seeds' paired means (``gazegoal.intervals``, 97 %, the level calibrated by
+simulation), its verdict, and the verdict once Holm's correction is applied within the family
+(the task's hypotheses with one goal source). A hypothesis whose settings have not both run is
+listed as not run (on a side study's page, only one whose settings its plan holds). The paired comparisons that have run also replace the
 block between the HEADLINE lines of ``--readme`` (the project's README).
 An exploratory goal source (``gazegoal.study.EXPLORATORY``) gets its section and differences but
 no verdict, no headline row and no place in the grid.
@@ -34,11 +35,16 @@ import numpy as np
 from gazegoal.envs.tasks import TASKS
 from gazegoal.files import write_atomic
 from gazegoal.plots import dose_response, paired_differences, result_bars
-from gazegoal.study import (DOSE_MARGIN, EXPLORATORY, GROUPS, HEADLINE, HYPOTHESES, PERTURBATIONS, RESAMPLES,
-                            SETTINGS, SIDE_STUDIES, SOURCES, SideStudy, best_fixed, bootstrap, fixed_seeds,
-                            load_episode_rows, load_runs, paired, reruns, seeds_planned, setting_summary, successes,
-                            verdict)
+from gazegoal.intervals import ALPHA, CONFIDENCE, half_width, holm, seed_interval, verdict
+from gazegoal.study import (DOSE_MARGIN, EXPLORATORY, GROUPS, HEADLINE, HYPOTHESES, PERTURBATIONS, SETTINGS,
+                            SIDE_STUDIES, SOURCES, SideStudy, best_fixed, fixed_seeds, load_episode_rows, load_runs,
+                            paired, reruns, seeds_planned, setting_summary, successes, tied_with_best)
 from gazegoal.training.config import arg, parse_config
+
+
+LEVEL = f"{CONFIDENCE:.0%}".replace("%", " %")  # the paired intervals' level, as the tables print it
+# "where sigma is about 0.3" (docs/hypotheses.md, power): the spread over seeds that gets the power note
+SIGMA_NOTE = 0.25
 
 
 def learned_caveat(hypotheses: str) -> str:
@@ -56,7 +62,6 @@ class ReportConfig:
 
     results: str = arg("docs/results", "folder of the per-episode CSVs (<task>/<setting>-<goal_source>-s<seed>.csv)")
     page: str = arg("", "the page written; default <results>/README.md, its charts beside it")
-    resamples: int = arg(RESAMPLES, "bootstrap resamples per interval")
     readme: str = arg("auto", "a page whose block between the HEADLINE lines gets the table of paired comparisons "
                               "('' for none); auto: README.md for the study's own folder (docs/results), none for a "
                               "side study's (docs/results-<name>)")
@@ -91,16 +96,16 @@ def interim(seeds: int, required: int) -> str:
     return f" (interim: {seeds} of {required} seeds)" if seeds < required else ""
 
 
-def dose_table(rows: list[dict], task: str, source: str, resamples: int, folder: Path) -> list[str]:
+def dose_table(rows: list[dict], task: str, source: str, folder: Path) -> list[str]:
     """The dose-response (D): each perturbation of the true boundaries against the oracle, paired,
     and its chart; nothing when none has run."""
     points = []
     for setting, perturbation in PERTURBATIONS.items():
         diffs = paired(rows, task, source, setting, "oracle")
         if diffs:
-            mean, low, high = bootstrap(diffs, resamples)
+            iv = seed_interval(diffs)
             points.append({"setting": setting, "label": setting.removeprefix("oracle "), "shift": perturbation.get("shift"),
-                           "seeds": len(diffs), "mean": mean, "low": low, "high": high})
+                           "seeds": len(diffs), "mean": iv.mean, "low": iv.low, "high": iv.high})
     if not points:
         return []
     for p in points:
@@ -123,7 +128,7 @@ def dose_table(rows: list[dict], task: str, source: str, resamples: int, folder:
         notes += [f"not monotone: {', '.join(smaller)} not tolerated"] if smaller else []
         notes += [f"interim, not counted: {', '.join(waiting)}"] if waiting else []
         return f"{k} steps ({'; '.join(notes)})"
-    return ["| D: perturbation | seeds paired | X - oracle | 95 % CI | tolerated (above " f"{DOSE_MARGIN:+.2f}) |",
+    return [f"| D: perturbation | seeds paired | X - oracle | {LEVEL} CI | tolerated (above {DOSE_MARGIN:+.2f}) |",
             "|---|---|---|---|---|",
             *[f"| {p['label']} | {p['seeds']} | {p['mean']:+.2f} | {p['low']:+.2f} to {p['high']:+.2f} | "
               f"{'yes' if p['tolerated'] else 'no'}{p['interim']} |" for p in points],
@@ -137,12 +142,23 @@ def success_rate(rows: list[dict], task: str, setting: str, source: str, seeds) 
     return float(np.mean([ok for seed in seeds for ok in per_seed[seed].values()]))
 
 
-def comparisons(rows: list[dict], runs: list[dict], task: str, source: str, resamples: int,
+def power_note(seed_sd: float | None, seeds: int) -> str:
+    """docs/hypotheses.md's power note, beside a verdict whose seeds spread about 0.3 (SIGMA_NOTE or
+    more): the smallest difference these seeds can decide at that spread (the interval's half-width)."""
+    if seed_sd is None or seed_sd < SIGMA_NOTE:
+        return ""
+    return f"σ = {seed_sd:.2f}: {seeds} seeds decide only differences of {float(half_width(seed_sd, seeds)):.2f} or more"
+
+
+def comparisons(rows: list[dict], runs: list[dict], task: str, source: str,
                 plan: SideStudy | None = None) -> list[dict]:
     """Each hypothesis that applies to ``task`` (and, for a side study's ``plan``, whose settings it
     plans: H1 needs every fixed horizon): X, the seeds paired, the two settings' success over them,
-    gaze - X with its bootstrap interval, the spread of the per-seed differences and the verdict,
-    interim below the hypothesis' replication (``seeds`` 0 when not both have run)."""
+    gaze - X with its t-interval over the seeds, the spread of the per-seed differences, the one-sided
+    p-values and the verdict, raw and after Holm's correction over the hypotheses of this task and
+    goal source that have run; interim below the hypothesis' replication (``seeds`` 0 when not both
+    have run). H1 carries the fixed horizons its X was tied with on validation (``tied``), each
+    compared as X is, outside the family."""
     out = []
     for h in HYPOTHESES:
         if not h.applies(task) or plan and not set(h.sides) <= set(plan.settings):
@@ -152,18 +168,35 @@ def comparisons(rows: list[dict], runs: list[dict], task: str, source: str, resa
         result = {"task": task, "source": source, "name": h.name, "against": against or h.against,
                   "margin": h.margin, "seeds": len(diffs)}
         if diffs:
-            mean, low, high = bootstrap(diffs, resamples)
             required = h.seeds_required(task)
             mark = interim(len(diffs), required)
             candidates = fixed_seeds(runs, task) if h.against == "best fixed" else required
             if not mark and candidates < required:  # H1's X is chosen over every fixed horizon's seeds
                 mark = f" (interim: the fixed horizons at {candidates} of {required} seeds)"
-            result |= {"mean": mean, "low": low, "high": high, "verdict": verdict(low, high, h.margin) + mark,
-                       "seed_sd": float(np.std([d.mean() for d in diffs.values()], ddof=1)) if len(diffs) > 1 else None,
+            result |= {**tested(diffs, h.margin), "mark": mark,
                        "gaze": success_rate(rows, task, "gaze", source, diffs),
                        "x": success_rate(rows, task, against, source, diffs)}
+            if h.against == "best fixed":
+                result["tied"] = [{"against": other, **tested(paired(rows, task, source, "gaze", other), h.margin)}
+                                  for other in tied_with_best(runs, task) if paired(rows, task, source, "gaze", other)]
         out.append(result)
+    family = [c for c in out if c["seeds"]]
+    for direction in ("above", "below"):
+        for c, p in zip(family, holm([c[f"p_{direction}"] for c in family])):
+            c[f"holm_{direction}"] = p
+    for c in family:
+        c["verdict"] = c["raw"] + c["mark"]
+        c["holm_verdict"] = ("supported" if c["holm_above"] < ALPHA else "refuted" if c["holm_below"] < ALPHA
+                             else "undetermined") + c["mark"]
     return out
+
+
+def tested(diffs: dict, margin: float) -> dict:
+    """One paired comparison's interval, spread, one-sided p-values and raw verdict."""
+    iv = seed_interval(diffs)
+    return {"mean": iv.mean, "low": iv.low, "high": iv.high, "seed_sd": iv.seed_sd,
+            "p_above": iv.p_above(margin), "p_below": iv.p_below(margin), "raw": verdict(iv.low, iv.high, margin),
+            "note": power_note(iv.seed_sd, iv.seeds)}
 
 
 def grid(rows: list[dict], plan: SideStudy | None = None) -> list[str]:
@@ -191,7 +224,26 @@ def grid(rows: list[dict], plan: SideStudy | None = None) -> list[str]:
             "ones train."]
 
 
-def headline_side_studies(results: Path, resamples: int) -> list[dict]:
+def comparison_rows(c: dict) -> list[str]:
+    """A comparison's row of a page's hypothesis table, and a row under H1 for each fixed horizon its
+    X was tied with on validation (described, outside the family: no Holm)."""
+    if not c["seeds"]:
+        return [f"| {c['name']} | {c['against']} | 0 | | | | {c['margin']:+.2f} | | | not run | |"]
+
+    def cells(t: dict) -> str:
+        sd = "" if t["seed_sd"] is None else f"{t['seed_sd']:.2f}"
+        return f"{t['mean']:+.2f} | {t['low']:+.2f} to {t['high']:+.2f} | {sd} | {c['margin']:+.2f} | "
+
+    note = f"; {c['note']}" if c["note"] else ""
+    rows = [f"| {c['name']} | {c['against']} | {c['seeds']} | {cells(c)}{c['p_above']:.3f} / {c['p_below']:.3f} | "
+            f"{c['holm_above']:.3f} / {c['holm_below']:.3f} | {c['verdict']}{note} | {c['holm_verdict']} |"]
+    rows += [f"| {c['name']}, tied | {t['against']} | {c['seeds']} | {cells(t)}{t['p_above']:.3f} / "
+             f"{t['p_below']:.3f} | | {t['raw']}{c['mark']} (tied with {c['against']} on validation; not the "
+             "comparator) | |" for t in c.get("tied", [])]
+    return rows
+
+
+def headline_side_studies(results: Path) -> list[dict]:
     """The comparisons of each side study beside ``results`` whose rows join the headline
     (:data:`SIDE_STUDIES`), each marked with its folder (``side``); an error names the folder."""
     out = []
@@ -202,7 +254,7 @@ def headline_side_studies(results: Path, resamples: int) -> list[dict]:
         try:
             rows, runs = load_episode_rows(folder), load_runs(folder)
             out += [c | {"side": name} for task in study.tasks for source in SOURCES
-                    for c in comparisons(rows, runs, task, source, resamples, study) if c["seeds"]]
+                    for c in comparisons(rows, runs, task, source, study) if c["seeds"]]
         except (KeyError, ValueError) as exc:
             raise ValueError(f"{folder} (a side study the headline quotes): {exc}") from None
     return out
@@ -216,11 +268,12 @@ def headline(tested: list[dict], docs: str) -> list[str]:
     sides = {name: "‡" * (i + 1) for i, name in enumerate(dict.fromkeys(c["side"] for c in tested if "side" in c))}
     tasks = in_order({c["task"] for c in tested}, TASKS)
     tested = sorted(tested, key=lambda c: (tasks.index(c["task"]), list(sides).index(c["side"]) + 1 if "side" in c else 0))
-    table = ["| task | goals | hypothesis | gaze | X | gaze - X (95 % CI) | seeds | verdict |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    table = [f"| task | goals | hypothesis | gaze | X | gaze - X ({LEVEL} CI) | seeds | verdict | after Holm |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
              *[f"| {c['task']}{' ' + sides[c['side']] if 'side' in c else ''} | {mark.get(c['source'], c['source'])} | "
                f"{c['name']}: gaze vs {c['against']} | {c['gaze']:.2f} | {c['x']:.2f} | "
-               f"{c['mean']:+.2f} ({c['low']:+.2f} to {c['high']:+.2f}) | {c['seeds']} | {c['verdict']} |" for c in tested]]
+               f"{c['mean']:+.2f} ({c['low']:+.2f} to {c['high']:+.2f}) | {c['seeds']} | {c['verdict']}"
+               f"{'; ' + c['note'] if c['note'] else ''} | {c['holm_verdict']} |" for c in tested]]
     if any(c["source"] == "learned" for c in tested):
         table += ["", f"† {learned_caveat(Path(docs, 'hypotheses.md').as_posix())}"]
     for name, side_mark in sides.items():
@@ -290,7 +343,7 @@ def main(argv: list[str] | None = None) -> int:
     hypotheses = results.parent / "hypotheses.md"
     try:
         rows, runs = load_episode_rows(results), load_runs(results)
-        quoted = headline_side_studies(results, config.resamples) if readme and not side else []
+        quoted = headline_side_studies(results) if readme and not side else []
     except (OSError, ValueError) as exc:
         print(f"report.py: error: {exc}", file=sys.stderr)
         return 2
@@ -308,7 +361,12 @@ def main(argv: list[str] | None = None) -> int:
              f"Hypotheses, design and verdict rule: [hypotheses.md]({relpath(hypotheses, page.parent)}). A verdict on "
              "fewer training seeds than the hypothesis' replication is marked interim. Each setting's 95 % interval "
              "is Wilson's over its episodes pooled, which ignores the spread between training seeds (see per seed); "
-             "the paired differences' intervals resample the seeds." +
+             f"the paired differences' intervals are {LEVEL} t-intervals over the training seeds' paired means, the "
+             "level chosen by simulation so that a verdict errs at most 2.5 % of the time at 3 and 5 seeds, and each "
+             "verdict is given again after Holm's correction within its task and goal source (p-values one-sided, "
+             f"read against {ALPHA:.3f}). H1's rows marked tied compare gaze with a fixed horizon that tied with X "
+             "on validation, which the tie rule (more success, then more sub-tasks done, then the shorter horizon) "
+             "did not choose." +
              ("" if side and not plan else " What has run so far: [the grid](#the-grid) at the end."), ""]
     tested = []
     for task in in_order({r["task"] for r in rows}, TASKS):
@@ -324,19 +382,18 @@ def main(argv: list[str] | None = None) -> int:
                       *([learned_caveat(relpath(hypotheses, page.parent)), ""] if source != "demo" else []),
                       "| setting | success | 95 % CI | seeds | per seed | sub-tasks done |", "|---|---|---|---|---|---|",
                       *table, "", f"![{task} {source}]({chart})", "",
-                      "| hypothesis | X | seeds paired | gaze - X | 95 % CI | sd over seeds | margin | verdict |",
-                      "|---|---|---|---|---|---|---|---|"]
-            for c in comparisons(rows, runs, task, source, config.resamples, plan):
+                      f"| hypothesis | X | seeds paired | gaze - X | {LEVEL} CI | sd over seeds | margin | "
+                      "p above / below margin | Holm-adjusted | verdict | after Holm |",
+                      "|---|---|---|---|---|---|---|---|---|---|---|"]
+            for c in comparisons(rows, runs, task, source, plan):
                 if question:  # only what has run, and no verdict
                     if not c["seeds"]:
                         continue
-                    c["verdict"] = f"({question}: none)"
-                sd = "" if c.get("seed_sd") is None else f"{c['seed_sd']:.2f}"
-                lines.append(f"| {c['name']} | {c['against']} | {c['seeds']} | {c['mean']:+.2f} | {c['low']:+.2f} to "
-                             f"{c['high']:+.2f} | {sd} | {c['margin']:+.2f} | {c['verdict']} |" if c["seeds"] else
-                             f"| {c['name']} | {c['against']} | 0 | | | | {c['margin']:+.2f} | not run |")
+                    c["verdict"] = c["holm_verdict"] = f"({question}: none)"
+                    c["tied"] = []
+                lines += comparison_rows(c)
                 tested += [c] if c["seeds"] and not question else []
-            lines += ["", *([] if question else dose_table(rows, task, source, config.resamples, page.parent))]
+            lines += ["", *([] if question else dose_table(rows, task, source, page.parent))]
     if not side or plan:  # a side study's grid is its own plan (a folder gazegoal.study does not know has none)
         beside = [f"[{name}]({relpath(results.parent / name, page.parent)}/README.md) ({study.about})"
                   for name, study in SIDE_STUDIES.items() if not side and (results.parent / name).is_dir()]
