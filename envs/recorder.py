@@ -30,6 +30,7 @@ from tqdm import tqdm
 
 from gazegoal.dataset import (IMAGE_KEYS, IMAGE_SIZE, DatasetError, DatasetInUse, check_image_size, demo_keys,
                               open_dataset, require_demos, write_demo, writing)
+from gazegoal.files import no_room, set_aside
 from gazegoal.machine import numerics
 
 from .base import CONTROL_FREQ, NOMINAL_FRAME, POSITION_DIMS
@@ -41,6 +42,8 @@ from .tasks import make_task, task_class
 log = logging.getLogger(__name__)
 
 MAX_STEPS = 600
+DATASET_HEADER = 4096  # bytes of HDF5 metadata per dataset, at most (about 1.1 KB measured)
+HEADROOM = 65536  # bytes a demo's write adds besides its datasets: masks, attributes, what closing writes
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -160,24 +163,37 @@ def check_local_workers(workers: int) -> None:
         raise ValueError(f"--workers: expected 1 to {cores} (the cores here), got {workers}")
 
 
-def _set_aside_if_unreadable(out: Path) -> None:
-    """A collection killed before HDF5 wrote its file's metadata leaves a file nothing can be read
-    from: it is kept beside as ``<name>.unreadable`` and the collection starts afresh."""
+def _check_resumable(out: Path, meta: dict) -> None:
+    """Before anything is written: ``out`` is a gazegoal dataset collected as ``meta`` says, or, when
+    nothing can be read from it (a collection killed before HDF5 wrote its metadata), it is set aside
+    under a fresh name and the collection starts afresh; any other file is refused as it is."""
     try:
-        open_dataset(out).close()
+        f = open_dataset(out)
     except DatasetInUse:
         raise
     except DatasetError as exc:
-        aside = out.with_name(out.name + ".unreadable")
-        os.replace(out, aside)
-        log.warning("%s; kept as %s, the collection starts afresh", exc, aside)
+        set_aside(out, ".unreadable",
+                  lambda aside: log.warning("%s; moving it to %s, the collection starts afresh", exc, aside))
+        return
+    with f:
+        data = f.get("data")
+        if not isinstance(data, h5py.Group) or "task" not in data.attrs:
+            raise DatasetError(f"{out}: cannot resume: not a gazegoal dataset (no data group with a task "
+                               f"attribute); choose another --out")
+        for key in ("task", "seed", "image_size", "operator", "action_noise"):
+            stored = data.attrs.get(key)
+            if stored is not None and str(stored) != str(meta[key]):
+                raise DatasetError(f"{out}: cannot resume: it was collected with {key}={stored}, not {meta[key]}")
 
 
-def _check_resume(f: h5py.File, out: Path, meta: dict) -> None:
-    for key in ("task", "seed", "image_size", "operator", "action_noise"):
-        stored = f["data"].attrs.get(key)
-        if stored is not None and str(stored) != str(meta[key]):
-            raise ValueError(f"{out}: cannot resume: it was collected with {key}={stored}, not {meta[key]}")
+def _check_room(out: Path, data: dict, index: int) -> None:
+    """HDF5 cannot recover from a failed write (errors it ignores, then a crash): a demo is written
+    only where it fits, so a full disk or a file size limit stops a collection with its file whole."""
+    size = HEADROOM + sum(np.asarray(value).nbytes + DATASET_HEADER for value in data.values())  # uncompressed
+    reason = no_room(out, size)
+    if reason:
+        raise DatasetError(f"{out}: no room for demo_{index} ({size / 1e6:.1f} MB at most): {reason}; the file "
+                           f"holds {index} complete demos, which a resumed collection continues from")
 
 
 def collect(
@@ -215,19 +231,12 @@ def collect(
     if not isinstance(profile, OperatorProfile):  # a preset's name, by default the task's operator
         profile = operator_profile(profile or task_operator)
     out = Path(out)
+    if out.is_dir():
+        raise ValueError(f"--out {out}: expected an HDF5 file, got a folder")
     if out.exists() and not resume:
         raise FileExistsError(f"{out} exists; pass --resume to continue it or choose another path")
     if not out.parent.exists() or not os.access(out.parent, os.W_OK):
         raise PermissionError(f"cannot write {out}: {out.parent} is missing or not writable")
-    with writing(out, create=True):  # before anything is moved aside or appended: a second collection is refused
-        if resume and out.exists():
-            _set_aside_if_unreadable(out)
-        return _record(out, task, demos, seed, workers, image_size, profile, action_noise, control_loop)
-
-
-def _record(out: Path, task: str, demos: int, seed: int, workers: int, image_size, profile: OperatorProfile,
-            action_noise: float, control_loop: str) -> dict:
-    """The collection itself, into a file this process holds the write lock of."""
     meta = {
         "task": task,
         "seed": seed,
@@ -235,13 +244,25 @@ def _record(out: Path, task: str, demos: int, seed: int, workers: int, image_siz
         "operator": json.dumps(profile.to_dict()),
         "action_noise": float(action_noise),
     }
+    with writing(out, create=True):  # before anything is moved aside or appended: a second collection is refused
+        if resume and out.exists():
+            _check_resumable(out, meta)
+        return _record(out, task, demos, workers, image_size, profile, action_noise, control_loop, meta)
+
+
+def _record(out: Path, task: str, demos: int, workers: int, image_size, profile: OperatorProfile,
+            action_noise: float, control_loop: str, meta: dict) -> dict:
+    """The collection itself, into a file this process holds the write lock of, checked resumable."""
+    seed = meta["seed"]
     failures: dict[str, int] = {}
     # per demo, not per file: a collection resumed elsewhere holds demos of two machines
     recorded_on = json.dumps(numerics())
+    if not out.exists():
+        reason = no_room(out, HEADROOM)
+        if reason:
+            raise DatasetError(f"{out}: no room for a new dataset: {reason}")
     with h5py.File(out, "a") as f:
-        if "data" in f:
-            _check_resume(f, out, meta)
-        else:
+        if "data" not in f:
             data = f.create_group("data")
             for key, value in meta.items():
                 data.attrs[key] = value
@@ -268,6 +289,7 @@ def _record(out: Path, task: str, demos: int, seed: int, workers: int, image_siz
                     attempts += 1
                     if attempt.success:
                         index = len(done)
+                        _check_room(out, attempt.data, index)
                         write_demo(f, index, attempt.data,
                                    {"seed": attempt.seed, "model_file": attempt.model_file, "machine": recorded_on})
                         f.flush()  # on disk as it finishes: a killed collection keeps it, a reader sees it

@@ -59,7 +59,10 @@ def _export(args) -> int:
 
 
 def _check_output(output: str | None, flag: str, inputs: list[str]) -> None:
-    """An output that would replace one of the command's inputs is refused before any work."""
+    """An output that would replace one of the command's inputs, or that names a folder, is refused
+    before any work (not after it, with the work's result unwritten)."""
+    if output and Path(output).is_dir():
+        raise ValueError(f"{flag} {output}: expected a file to write, got a folder")
     if output and any(Path(output).resolve() == Path(i).resolve() for i in inputs):
         raise ValueError(f"{flag} {output}: expected a file other than the input it would replace")
 

@@ -17,12 +17,15 @@ segmentation or the oracle's sub-tasks), and LeRobot's ``timestamp``, ``frame_in
 ``episode_index``, ``index``, ``task_index``. Images, where the dataset has them, become H.264
 videos of the head cameras.
 
-The export is written into a folder beside ``DIR`` and renamed into place when complete.
+The export is written into a folder beside ``DIR``, ``DIR.partial/``, made new for it and renamed
+into place when complete. A leftover of an export killed there (marked by the file it starts with,
+holding only files an export writes) is removed by the next; anything else of that name is refused.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import os
 import shutil
 from pathlib import Path
@@ -41,6 +44,13 @@ CAMERAS = dict(zip(("observation.images.head_left", "observation.images.head_rig
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
 EPISODES_PATH = "meta/episodes/chunk-000/file-000.parquet"
+STAGING_MARK = ".gazegoal-export"  # the first file of a staging folder: what makes a leftover the export's own
+# every file a staging folder may hold
+WRITTEN = {STAGING_MARK, DATA_PATH.format(chunk_index=0, file_index=0), EPISODES_PATH, "meta/info.json",
+           "meta/stats.json", "meta/tasks.parquet", "meta/subtasks.parquet",
+           *(VIDEO_PATH.format(video_key=name, chunk_index=0, file_index=0) for name in CAMERAS)}
+
+log = logging.getLogger(__name__)
 
 
 def export_lerobot(path: str | Path, out: str | Path, subtasks: str = "gaze") -> dict:
@@ -50,17 +60,41 @@ def export_lerobot(path: str | Path, out: str | Path, subtasks: str = "gaze") ->
         raise ValueError(f"--subtasks: expected one of {', '.join(SUBTASK_SOURCES)}, got {subtasks!r}")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise FileExistsError(f"{out} exists and is not an empty folder; choose another path")
-    partial = out.with_name(out.name + ".partial")
-    shutil.rmtree(partial, ignore_errors=True)
+    partial = _staging(out)
     try:
         info = _write(path, partial, subtasks)
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
         raise
-    if out.exists():
-        out.rmdir()
-    os.replace(partial, out)
+    os.replace(partial, out)  # a rename replaces an empty folder only
+    (out / STAGING_MARK).unlink()  # after: a kill between leaves a finished export, not an unmarked leftover
     return info
+
+
+def _staging(out: Path) -> Path:
+    """``<out>.partial/``, made new and marked as the export's."""
+    partial = out.with_name(out.name + ".partial")
+    if os.path.lexists(partial):
+        if not _own_leftover(partial):
+            raise FileExistsError(f"{partial} exists and is not an unfinished export's folder (the export stages "
+                                  f"{out} there); move it away or choose another --lerobot path")
+        log.warning("removing %s, the folder of an unfinished export", partial)
+        shutil.rmtree(partial)
+    partial.mkdir(parents=True)  # new: a name taken since it was looked at fails here
+    (partial / STAGING_MARK).touch()
+    return partial
+
+
+def _own_leftover(partial: Path) -> bool:
+    """Whether ``partial`` is a folder an export was killed in: marked, and holding nothing it did not write."""
+    if partial.is_symlink() or not (partial / STAGING_MARK).is_file():
+        return False
+    for root, folders, files in os.walk(partial):
+        for name in files + [f for f in folders if os.path.islink(os.path.join(root, f))]:
+            entry = Path(root, name)
+            if entry.is_symlink() or entry.relative_to(partial).as_posix() not in WRITTEN:
+                return False
+    return True
 
 
 def _write(path: Path, partial: Path, subtasks: str) -> dict:

@@ -8,6 +8,7 @@ same command must complete the job with the data an uninterrupted run makes.
 
 import subprocess
 import sys
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -130,3 +131,123 @@ def test_a_segmentation_killed_anywhere_keeps_the_recordings_and_runs_again(data
         with h5py.File(copy) as f:
             for key, bounds in boundaries.items():
                 np.testing.assert_array_equal(f["data"][key]["subtask_boundaries"], bounds)
+
+
+DIE_IN = """
+import os, sys
+import {module} as module
+from gazegoal.cli import main
+
+real = getattr(module, {name!r})
+calls = 0
+
+def die_in(*args, **kwargs):
+    global calls
+    calls += 1
+    if calls == {k} and {before!r}:
+        os._exit(137)
+    result = real(*args, **kwargs)
+    if calls == {k}:
+        os._exit(137)
+    return result
+
+setattr(module, {name!r}, die_in)
+sys.exit(main({argv!r}))
+"""
+
+
+def run_killed_in(argv: list[str], module: str, name: str, k: int = 1, before: bool = False):
+    """``argv`` ended by ``os._exit`` at the k-th call of ``module.name``, before or after it runs."""
+    code = DIE_IN.format(module=module, name=name, k=k, before=before, argv=argv)
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+
+
+def test_a_set_aside_killed_anywhere_leaves_the_bytes_where_it_said(tmp_path):
+    """A resumed collection moving an unreadable file aside, killed before the move, between its
+    link and unlink, or once it is done: the bytes are at the file's own path or at the one named on
+    stderr, and an earlier set-aside is untouched."""
+    unreadable = b"\x89HDF\r\n\x1a\n" + b"\0" * 40
+    for point, (module, name, before) in enumerate([("os", "link", True), ("os", "link", False),
+                                                    ("gazegoal.envs.recorder", "_record", True)]):
+        folder = tmp_path / str(point)
+        folder.mkdir()
+        out = folder / "killed.hdf5"
+        out.write_bytes(unreadable)
+        (folder / "killed.hdf5.unreadable").write_bytes(b"an earlier set-aside")
+        result = run_killed_in(["collect", "--demos", "1", "--no-images", "--resume", "--out", str(out)],
+                               module, name, before=before)
+        assert result.returncode == 137, result.stderr[-2000:]
+        aside = folder / "killed.hdf5.unreadable.1"
+        assert f"moving it to {aside}" in result.stderr
+        assert unreadable in {p.read_bytes() for p in (out, aside) if p.exists()}, f"kill point {point}"
+        assert (folder / "killed.hdf5.unreadable").read_bytes() == b"an earlier set-aside"
+
+
+def test_a_collection_over_the_file_size_limit_stops_whole_and_resumes(tmp_path):
+    """A write HDF5 cannot finish crashes it: a demo that would pass the file size limit (or the
+    disk's free space) is not begun, and the collection ends in one line naming the file and the
+    demos it holds."""
+    import resource
+
+    out = tmp_path / "limited.hdf5"
+    argv = [sys.executable, "-m", "gazegoal.cli", "collect", "--demos", "2", "--seed", "30", "--no-images",
+            "--out", str(out)]
+    limit = 1_000_000  # a demo without images takes about 0.6 MB: room for one
+
+    def limited():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    result = subprocess.run(argv, capture_output=True, text=True, timeout=600, preexec_fn=limited)
+    assert result.returncode == 2, result.stderr[-2000:]
+    assert "Traceback" not in result.stderr
+    assert result.stderr.strip().splitlines()[-1] == (
+        f"gazegoal collect: error: {out}: no room for demo_1 (0.9 MB at most): the file size limit is 1.0 MB "
+        "(ulimit -f); the file holds 1 complete demos, which a resumed collection continues from")
+    first = recordings(out)
+    assert {name.split("/")[0] for name in first} == {"demo_0"}
+    resumed = subprocess.run([*argv, "--resume"], capture_output=True, text=True, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    again = recordings(out)
+    assert {name.split("/")[0] for name in again} == {"demo_0", "demo_1"}
+    assert_same({name: again[name] for name in first}, first)
+
+
+def test_an_export_killed_anywhere_is_redone_by_the_next(dataset, tmp_path):
+    """An export killed while it writes its staging folder leaves the dataset as it was and a leftover
+    the next export removes (saying so) before it writes the same export; a folder of that name the
+    export did not make is refused, whatever it holds."""
+    from gazegoal.cli import main
+
+    path = tmp_path / "segmented.hdf5"
+    path.write_bytes(dataset[0].read_bytes())
+    assert main(["segment", str(path), "--no-feat"]) == 0
+    recorded = path.read_bytes()
+    assert main(["export", str(path), "--lerobot", str(tmp_path / "clean")]) == 0
+    clean = {p.relative_to(tmp_path / "clean"): p.read_bytes() for p in (tmp_path / "clean").rglob("*") if p.is_file()}
+    for k in range(1, 5):  # each of the four parquet files
+        out = tmp_path / f"killed_{k}"
+        result = run_killed_in(["export", str(path), "--lerobot", str(out)], "gazegoal.export", "_parquet", k)
+        assert result.returncode == 137, result.stderr[-2000:]
+        assert not out.exists() and (tmp_path / f"killed_{k}.partial").is_dir()
+        again = subprocess.run([sys.executable, "-m", "gazegoal.cli", "export", str(path), "--lerobot", str(out)],
+                               capture_output=True, text=True, timeout=600)
+        assert again.returncode == 0, again.stderr[-2000:]
+        assert f"removing {out}.partial, the folder of an unfinished export" in again.stderr
+        assert not (tmp_path / f"killed_{k}.partial").exists()
+        exported = {p.relative_to(out) for p in out.rglob("*") if p.is_file()}
+        assert exported == set(clean), "the same files, the staging mark gone"
+        assert (out / "meta/info.json").read_bytes() == clean[Path("meta/info.json")]
+    assert path.read_bytes() == recorded
+
+    target, staging = tmp_path / "fresh", tmp_path / "fresh.partial"
+    staging.mkdir()
+    (staging / "notes.txt").write_text("a user's")
+    for mark in (False, True):  # a user's folder; the same with the export's mark (a leftover the user added to)
+        if mark:
+            (staging / ".gazegoal-export").touch()
+        result = subprocess.run([sys.executable, "-m", "gazegoal.cli", "export", str(path), "--lerobot", str(target)],
+                                capture_output=True, text=True, timeout=600)
+        assert result.returncode == 2 and result.stderr.strip() == (
+            f"gazegoal export: error: {staging} exists and is not an unfinished export's folder (the export stages "
+            f"{target} there); move it away or choose another --lerobot path")
+        assert (staging / "notes.txt").read_text() == "a user's" and not target.exists()

@@ -227,6 +227,7 @@ def test_resume_after_a_killed_collection(tmp_path):
         (["collect", "--operator", "nobody", "--out", "{tmp}/x.hdf5"],
          "unknown operator 'nobody'; expected one of literature, second, clean"),
         (["collect", "--out", "{tmp}/exists.hdf5"], "pass --resume"),
+        (["collect", "--resume", "--out", "{tmp}/empty_folder"], "empty_folder: expected an HDF5 file, got a folder"),
         (["collect", "--out", "/proc/nope/x.hdf5"], "cannot write"),
         (["collect", "--seed", "-5", "--out", "{tmp}/x.hdf5"], "--seed: expected an integer >= 0, got -5"),
         (["collect", "--workers", "0", "--out", "{tmp}/x.hdf5"], "--workers: expected 1 to"),
@@ -234,6 +235,8 @@ def test_resume_after_a_killed_collection(tmp_path):
         (["collect", "--action-noise", "nan", "--out", "{tmp}/x.hdf5"], "--action-noise: expected a finite number >= 0"),
         (["collect", "--action-noise", "-0.5", "--out", "{tmp}/x.hdf5"], "--action-noise: expected a finite number >= 0"),
         (["segment", "{data}", "--no-feat", "--json", "{data}"], "--json {data}: expected a file other than the input"),
+        (["segment", "{data}", "--no-feat", "--json", "{tmp}/empty_folder"], "empty_folder: expected a file to write, got a folder"),
+        (["ablate", "{data}", "--position-only", "--csv", "{tmp}/empty_folder"], "empty_folder: expected a file to write"),
         (["segment", "{tmp}/exists.hdf5", "--no-feat"], "exists.hdf5: not a readable HDF5 file"),
         (["segment", "{tmp}/notes.txt", "--no-feat"], "notes.txt: not a readable HDF5 file"),
         (["segment", "{tmp}/missing.hdf5", "--no-feat"], "missing.hdf5: no such dataset"),
@@ -407,14 +410,45 @@ def test_ctrl_c_keeps_the_finished_demos_and_the_collection_resumes(tmp_path):
 
 
 def test_resume_of_a_file_killed_before_its_first_demo(tmp_path, caplog):
-    """Nothing can be read from it: it is kept aside, untouched, and the collection starts afresh."""
+    """Nothing can be read from it: it is kept aside under a name nothing held (an earlier set-aside's
+    file and a folder of that name stay as they were), and the collection starts afresh."""
     out = tmp_path / "early.hdf5"
     out.write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 40)  # a superblock's first bytes, then nothing
+    (tmp_path / "early.hdf5.unreadable").write_bytes(b"an earlier one")
+    (tmp_path / "early.hdf5.unreadable.1").mkdir()
+    (tmp_path / "early.hdf5.unreadable.1" / "notes.txt").write_text("a user's")
     collect("OpenCap", demos=1, seed=4, out=out, resume=True)
     with h5py.File(out) as f:
         assert len(demo_keys(f)) == 1
-    assert (tmp_path / "early.hdf5.unreadable").read_bytes() == b"\x89HDF\r\n\x1a\n" + b"\0" * 40
-    assert "early.hdf5: not a readable HDF5 file" in caplog.text and "the collection starts afresh" in caplog.text
+    assert (tmp_path / "early.hdf5.unreadable.2").read_bytes() == b"\x89HDF\r\n\x1a\n" + b"\0" * 40
+    assert (tmp_path / "early.hdf5.unreadable").read_bytes() == b"an earlier one"
+    assert (tmp_path / "early.hdf5.unreadable.1" / "notes.txt").read_text() == "a user's"
+    assert "early.hdf5: not a readable HDF5 file" in caplog.text
+    assert f"moving it to {tmp_path / 'early.hdf5.unreadable.2'}, the collection starts afresh" in caplog.text
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--out", "{tmp}/other.hdf5"], "other.hdf5: cannot resume: not a gazegoal dataset"),
+    (["--task", "MoveFlask", "--out", "{tmp}/data.hdf5"], "it was collected with task=OpenCap, not MoveFlask"),
+    (["--seed", "0", "--images", "96x54", "--out", "{tmp}/data.hdf5"], "it was collected with seed=3, not 0"),
+    (["--seed", "3", "--no-images", "--out", "{tmp}/data.hdf5"], 'collected with image_size=[96, 54], not null'),
+])
+def test_resume_refuses_a_file_it_would_not_continue_and_leaves_it_as_it_was(argv, message, dataset, tmp_path, capsys):
+    """Another program's HDF5 file, or a dataset collected otherwise: one line, exit 2, before anything
+    is written into it or moved aside."""
+    import hashlib
+
+    from gazegoal.cli import main
+
+    (tmp_path / "data.hdf5").write_bytes(dataset[0].read_bytes())
+    with h5py.File(tmp_path / "other.hdf5", "w") as f:
+        f.create_group("measurements").attrs["by"] = "another program"
+    before = {p.name: hashlib.sha1(p.read_bytes()).hexdigest() for p in tmp_path.iterdir()}
+    assert main(["collect", "--resume", "--demos", "3", *[a.format(tmp=tmp_path) for a in argv]]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
+    after = {p.name: hashlib.sha1(p.read_bytes()).hexdigest() for p in tmp_path.iterdir() if p.suffix != ".lock"}
+    assert after == before, "the file as it was, nothing set aside"
 
 
 def test_an_authors_folder_with_bad_files_segments_the_good_ones(tmp_path, capsys, caplog):
