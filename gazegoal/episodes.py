@@ -26,7 +26,7 @@ def usable_demos(path, scheme: str, task: str | None = None, names: list[str] | 
     goals starts from demo ``i % len(demos)`` of this list (:class:`~gazegoal.wrappers.DemoOrder`)."""
     path = Path(path)
     with open_dataset(path) as f:
-        keys = require_demos(f, path)
+        keys = every = require_demos(f, path)
         stored_task = str(f["data"].attrs.get("task", ""))
         if task is not None and stored_task != task:
             raise DatasetError(f"{path} holds {stored_task or 'unknown'} demos, not {task}")
@@ -42,8 +42,12 @@ def usable_demos(path, scheme: str, task: str | None = None, names: list[str] | 
             raise DatasetError(f"{path}: data/{missing[0]} has no subtask_boundaries; "
                                f"run `gazegoal segment {path}` first")
         usable = [k for k in keys if segmented(f["data"][k])]
-    if not usable:
-        raise DatasetError(f"{path}: every demo's segmentation is invalid ({len(keys)} skipped)")
+        if not usable:
+            used = f"all {len(keys)} demos" if names is None else (
+                f"all {len(keys)} demos used here ({', '.join(keys[:3])}{', ...' if len(keys) > 3 else ''}; "
+                f"{sum(segmented(f['data'][k]) for k in every)} of the file's {len(every)} have a valid one)")
+            raise DatasetError(f"{path}: the gaze segmentation of {used} is invalid; segment it again "
+                               f"(`gazegoal segment {path}` with other parameters)")
     return usable, len(keys) - len(usable)
 
 
@@ -60,6 +64,9 @@ def load_episodes(path, space, scheme: str, task: str | None = None, names: list
     with open_dataset(path) as f:
         for key in keys:
             group = f["data"][key]
+            if not len(group["states"]):  # no initial state to start an episode from, no goal to take
+                raise DatasetError(f"{path}: data/{key} has 0 steps (its states are empty); collect the dataset "
+                                   f"again or delete the demo")
             obs = {k: np.asarray(group[f"obs/{k}"]) for k in space.keys if f"obs/{k}" in group}
             boundaries = None
             if scheme == "gaze":

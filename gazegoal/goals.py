@@ -86,6 +86,13 @@ def check_scheme(scheme: str, horizon: int = DEFAULT_HORIZON) -> None:
         raise ValueError(f"horizon: expected >= 1 steps for the fixed scheme, got {horizon}")
 
 
+def check_source(scheme: str, source: str) -> None:
+    """A goal source that changes something under ``scheme`` (one that would be ignored is refused)."""
+    if scheme == "none" and source == "learned-windows":
+        raise ValueError("goal source learned-windows: no effect with goal scheme none (no goals, so no predictor "
+                         "to give one map per window); expected learned (fresh placements) or demo (the demos' own)")
+
+
 def boundaries_from_subtask(subtask: np.ndarray) -> np.ndarray:
     """Ground-truth boundaries [0, b1, ..., T] from per-step sub-task indices."""
     subtask = np.asarray(subtask)

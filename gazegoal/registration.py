@@ -14,7 +14,7 @@ from .envs.control import DEFAULT_LOOP
 from .envs.gym_env import TaskEnv
 from .episodes import attach_goal_images, load_episodes
 from .features import DEFAULT_PRETRAINED
-from .goals import DEFAULT_HORIZON, GOAL_SOURCES, GoalSpace, check_scheme
+from .goals import DEFAULT_HORIZON, GOAL_SOURCES, GoalSpace, check_scheme, check_source
 from .wrappers import DEFAULT_SLACK, DemoGoals, DemoStarts, LearnedGoals, SubgoalWrapper
 
 
@@ -42,6 +42,7 @@ def make_env(
     check_scheme(goals, horizon)
     if goal_source not in GOAL_SOURCES:
         raise ValueError(f"goal_source: expected one of {', '.join(GOAL_SOURCES)}, got {goal_source!r}")
+    check_source(goals, goal_source)
     if goal_images is not None and (goals == "none" or goal_source != "demo"):
         raise ValueError(f"goal_images={goal_images!r}: expected goal_source='demo' and a goal scheme, got "
                          f"goal_source={goal_source!r} and goals={goals!r} (a learned predictor outputs goal "

@@ -128,6 +128,8 @@ def prepare_gaze(gaze: np.ndarray, frame: tuple[int, int], name: str = "demo") -
         raise ValueError(f"{name}: expected gaze of shape (T, 4) [lx, ly, rx, ry], got {gaze.shape}")
     finite = np.isfinite(gaze)
     valid = finite[:, 0] & finite[:, 1] & finite[:, 2] & finite[:, 3]  # numpy reduces a 4-wide axis slowly
+    if not len(gaze):
+        raise ValueError(f"{name}: no gaze samples (a demo of 0 steps)")
     if not valid.any():
         raise ValueError(f"{name}: every gaze sample is missing (NaN)")
     width, height = frame

@@ -79,6 +79,8 @@ def test_bc_with_stereo_image_goals(data, test_set, tmp_path):
         (["--task", "OpenBox"], "--task: expected one of OpenCap, MoveFlask, WrapCandy, got 'OpenBox'"),
         (["--goal-source", "oracle"], "--goal-source: expected one of demo, learned, learned-windows, got 'oracle'"),
         (["--goal-images", "stereo"], "--goal-images: expected --goal-source demo and a goal scheme"),
+        (["--goals", "none", "--goal-source", "learned-windows"],
+         "--goal-source/--goals: goal source learned-windows: no effect with goal scheme none"),
         (["--goal-slack", "-1"], "--goal-slack: expected an integer >= 0, got -1"),
         (["--chunk", "0"], "--chunk: expected an integer >= 1, got 0"),
         (["--goal-noise", "-0.1"], "--goal-noise: expected a finite number >= 0, got -0.1"),
@@ -130,6 +132,23 @@ def test_bc_refuses_a_dataset_of_another_task(data, tmp_path):
     result = bc("--dataset", str(other), "--epochs", "1", "--eval-episodes", "0")
     assert result.returncode == 2 and "holds MoveFlask demos, not --task OpenCap" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_bc_names_a_dataset_too_small_to_split(data, tmp_path, capsys):
+    """One demo is all held out for validation: named, with the cause, before any training."""
+    sys.path.insert(0, str(ROOT / "train"))
+    from bc import main
+
+    one = tmp_path / "one.hdf5"
+    one.write_bytes(data.read_bytes())
+    with h5py.File(one, "a") as f:
+        del f["data/demo_1"]
+    assert main(["--dataset", str(one), "--goals", "none", "--epochs", "1", "--eval-episodes", "0",
+                 "--out", str(tmp_path / "runs")]) == 2
+    err = capsys.readouterr().err
+    assert f"bc.py: error: {one} holds 1 demo(s), all held out for validation at --valid-fraction 0.2: training " \
+           "needs at least one more (collect more demos)" in err
+    assert "Traceback" not in err and not (tmp_path / "runs").exists()
 
 
 def test_bc_names_a_dataset_recorded_without_the_policy_observation(data, tmp_path):

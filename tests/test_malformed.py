@@ -7,6 +7,7 @@ with it is work or raise one :class:`DatasetError` line naming the file, never a
 
 import h5py
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -74,6 +75,16 @@ def write(path, spec):
                 group["gaze_phase"] = np.full(length, 0.5)
             if demo["complete"] is not None:
                 group.attrs["complete"] = demo["complete"]
+
+
+def test_a_demo_of_no_steps_is_named_as_such(tmp_path):
+    path = tmp_path / "zero.hdf5"
+    write(path, {"data": True, "frame": None, "demos": [
+        {"gaze": np.zeros((0, 4)), "has_gaze": True, "complete": True, "phase": None},
+        {"gaze": np.full((50, 4), 100.0), "has_gaze": True, "complete": True, "phase": None}]})
+    with pytest.raises(DatasetError) as caught:
+        segment_dataset(path, SegmenterConfig(use_feat=False), write=False)
+    assert str(caught.value) == f"{path}: demo_0: no gaze samples (a demo of 0 steps)"
 
 
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

@@ -256,6 +256,19 @@ def test_bad_wrapper_input(dataset, segmented, tmp_path):
         f["data/demo_0/subtask_boundaries"].attrs["status"] = "invalid"
     episodes, skipped = load_episodes(broken, SPACE, "gaze")
     assert skipped == 1 and [e.name for e in episodes] == ["demo_1"]
+    with pytest.raises(DatasetError, match=rf"{broken}: the gaze segmentation of all 1 demos used here \(demo_0; "
+                                           r"1 of the file's 2 have a valid one\) is invalid; segment it again"):
+        usable_demos(broken, "gaze", names=["demo_0"])
+    with pytest.raises(ValueError, match="goal source learned-windows: no effect with goal scheme none"):
+        gym.make("GazeGoal-OpenCap", goals="none", goal_source="learned-windows")
+    empty = tmp_path / "empty-demo.hdf5"
+    empty.write_bytes(segmented.read_bytes())
+    with h5py.File(empty, "a") as f:
+        for name in ("states", "subtask"):
+            del f[f"data/demo_1/{name}"]
+            f[f"data/demo_1/{name}"] = np.zeros((0, 3)) if name == "states" else np.zeros(0, np.int64)
+    with pytest.raises(DatasetError, match=rf"{empty}: data/demo_1 has 0 steps"):
+        gym.make("GazeGoal-OpenCap", goals="oracle", dataset=str(empty))
     assert usable_demos(broken, "gaze") == (["demo_1"], 1)
     assert usable_demos(broken, "oracle") == (["demo_0", "demo_1"], 0)
     # the study names each episode's initial state from usable_demos: the env must start where it says

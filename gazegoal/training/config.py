@@ -28,7 +28,7 @@ from gazegoal.envs.tasks import TASKS
 from gazegoal.dataset import VALID_FRACTION
 from gazegoal.envs.recorder import parse_size
 from gazegoal.features import DEFAULT_PRETRAINED, missing_checkpoint
-from gazegoal.goals import DEFAULT_HORIZON, GOAL_IMAGES, GOAL_SOURCES, SCHEMES, check_scheme
+from gazegoal.goals import DEFAULT_HORIZON, GOAL_IMAGES, GOAL_SOURCES, SCHEMES, check_scheme, check_source
 from gazegoal.wrappers import DEFAULT_SLACK
 
 # what --ray ADDRESS names besides "local" (a Ray instance started on this machine): a cluster
@@ -120,6 +120,10 @@ class TrainConfig:
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{flag(name)}: expected one of {', '.join(allowed)}, got {getattr(self, name)!r}")
+        try:
+            check_source(self.goals, self.goal_source)
+        except ValueError as exc:
+            raise ValueError(f"--goal-source/--goals: {exc}") from None
         for name in ("epochs", "batch_size", "workers", "chunk", "demos", "select_every", "select_episodes", "test_demos"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{flag(name)}: expected an integer >= 1, got {getattr(self, name)}")

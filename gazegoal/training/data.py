@@ -12,8 +12,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from gazegoal.dataset import (IMAGE_KEYS, DatasetError, action_labels, demo_keys, open_dataset, split_demos,
-                              write_boundaries)
+from gazegoal.dataset import (IMAGE_KEYS, DatasetError, action_labels, demo_keys, open_dataset, require_demos,
+                              split_demos, write_boundaries)
 from gazegoal.episodes import attach_goal_images, load_episodes
 from gazegoal.goals import boundaries_from_subtask, goal_indices, perturb_boundaries
 from gazegoal.operators import preset_mismatch
@@ -149,7 +149,11 @@ def split(path: Path, fraction: float) -> tuple[list[str], list[str]]:
     (:func:`~gazegoal.dataset.split_demos`, seeded by the dataset rather than the run, so every run
     on a dataset shares one split). It is computed, never written: other runs may be reading the file."""
     with open_dataset(path) as f:
-        return split_demos(demo_keys(f), fraction)
+        train, valid = split_demos(require_demos(f, path), fraction)
+    if not train:  # the split holds at least one demo out
+        raise DatasetError(f"{path} holds {len(valid)} demo(s), all held out for validation at --valid-fraction "
+                           f"{fraction}: training needs at least one more (collect more demos)")
+    return train, valid
 
 
 def relabel(path: Path, names: list[str], scheme: str, horizon: int, obs_space: gym.spaces.Dict, space,
