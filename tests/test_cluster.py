@@ -77,3 +77,18 @@ def test_evaluation_chunks_on_ray_are_the_local_episodes(dataset, tmp_path, monk
 
     a, b = (load_policy(p.parent.parent / "policy.zip").state_dict() for p in (local, on_ray))
     assert all(torch.equal(a[k], b[k]) for k in a), "joining Ray before training leaves the weights as they were"
+
+
+def test_an_address_where_nothing_answers_fails_at_once_in_one_line(tmp_path):
+    """Ray's own retries take minutes there; the connection is tried first, for a few seconds."""
+    import time
+
+    started = time.time()
+    result = compare("--ray", "127.0.0.1:1", "--out", str(tmp_path / "out"))
+    elapsed = time.time() - started
+    assert result.returncode == 2 and result.stderr.strip() == (
+        "compare.py: error: --ray 127.0.0.1:1: cannot join a Ray cluster there (nothing answers at 127.0.0.1:1 "
+        "within 5 s: [Errno 111] Connection refused); expected local or a cluster's address (auto, HOST:6379, "
+        "ray://HOST:10001)")
+    assert elapsed < 15, f"{elapsed:.1f} s"
+    assert not (tmp_path / "out").exists(), "refused before any work"

@@ -14,6 +14,7 @@ and the datasets and run folders on a shared filesystem (docs/cluster.md).
 from __future__ import annotations
 
 import os
+import socket
 from dataclasses import replace
 from pathlib import Path
 
@@ -25,6 +26,8 @@ from .config import RAY_ADDRESSES, TrainConfig
 # episodes per evaluation task: long enough that starting a task's envs (a few seconds) is a small
 # part of it, short enough that two workers share a 50-episode evaluation evenly
 EPISODES_PER_TASK = 10
+# seconds a cluster's address has to answer: where nothing does, ray.init retries for minutes
+CONNECT_TIMEOUT = 5
 
 
 def connect(address: str):
@@ -40,11 +43,24 @@ def connect(address: str):
             if address == "local":
                 ray.init(runtime_env=runtime_env, include_dashboard=False, log_to_driver=False)
             else:
+                _answers(address)
                 ray.init(address=address, runtime_env=runtime_env, log_to_driver=False)
         except (ConnectionError, RuntimeError, ValueError) as exc:
             raise ValueError(f"--ray {address}: cannot join a Ray cluster there ({str(exc).splitlines()[0]}); "
                              f"expected local or a cluster's address ({', '.join(RAY_ADDRESSES)})") from None
     return ray
+
+
+def _answers(address: str) -> None:
+    """A ``HOST:PORT`` (or ``ray://HOST:PORT``) address takes a TCP connection within
+    :data:`CONNECT_TIMEOUT`; other addresses (``auto``) are left to Ray."""
+    host, colon, port = address.removeprefix("ray://").rpartition(":")
+    if not colon or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT).close()
+    except OSError as exc:
+        raise ConnectionError(f"nothing answers at {host}:{port} within {CONNECT_TIMEOUT} s: {exc}") from None
 
 
 def _gather(ray, futures: list, desc: str, unit: str) -> list:
