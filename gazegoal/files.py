@@ -41,7 +41,7 @@ def write_csv(path: Path, rows: Sequence[dict], fields: Sequence[str] | None = N
     write_atomic(path, write)
 
 
-def set_aside(path: Path, suffix: str, announce: Callable[[Path], object] = lambda aside: None) -> Path:
+def set_aside(path: Path, suffix: str, announce: Callable[[Path], object]) -> Path:
     """Move the file ``path`` to the first of ``<path><suffix>``, ``<path><suffix>.1``, ... that
     nothing holds, and return it; ``announce(aside)`` is called before the move, so a process killed
     during it has already said where the bytes are going.
