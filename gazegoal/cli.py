@@ -16,6 +16,7 @@ from .dataset import IMAGE_SIZE
 from .files import write_csv, write_json
 from .metrics import TOLERANCE
 from .segment import BLINKS, SegmenterConfig
+from .view import demo_range
 
 IMAGE_SIZE_FLAG = "x".join(map(str, IMAGE_SIZE))
 
@@ -154,6 +155,19 @@ def _plot(args) -> int:
     return 0
 
 
+def _view(args) -> int:
+    from .view import view
+
+    _check_output(args.out, "--out", [args.dataset])
+    _check_output(args.png, "--png", [args.dataset])
+    indices, flag = ((args.demos, f"--demos {args.demos[0]}-{args.demos[-1]}") if args.demos
+                     else ([args.demo], f"--demo {args.demo}"))
+    print(view(args.dataset, _config(args), indices, flag, out=args.out, spawn=args.spawn,
+               clip_pretrained=args.clip_pretrained, encoder=args.encoder, image_size=args.images,
+               png=args.png, at=args.at))
+    return 0
+
+
 def _add_scoring_flags(p):
     """What ablate and sweep share: how a demo counts as correct, and whose gaze is scored."""
     p.add_argument("--tolerance", type=int, default=TOLERANCE,
@@ -265,6 +279,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strip", action="store_true", help="also the frame strip with gaze crops (needs images)")
     p.add_argument("--out", default="figures")
     p.set_defaults(func=_plot)
+
+    p = sub.add_parser("view", parents=[common], help="demos as a Rerun recording: gaze, scores, boundaries, sub-goals")
+    p.add_argument("dataset")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--demo", type=int, default=0, help="demo index")
+    group.add_argument("--demos", type=demo_range, metavar="A-B", help="demos A to B, both included")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--out", metavar="FILE.rrd", help="the recording to write (default <dataset name>.rrd)")
+    group.add_argument("--spawn", action="store_true", help="open a Rerun viewer (headless: write --out's default)")
+    p.add_argument("--images", default=IMAGE_SIZE_FLAG, help="size WxH of the frames rendered for a states-only file")
+    p.add_argument("--png", metavar="FILE", help="also a still of the first demo's panels (matplotlib)")
+    p.add_argument("--at", type=int, default=None, help="the still's step (default the first refined boundary)")
+    _add_method_flags(p, defaults)
+    p.set_defaults(func=_view)
     return parser
 
 

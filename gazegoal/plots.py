@@ -155,3 +155,59 @@ def dose_response(points: list[dict], margin: float, path=None):
     ax.set_ylabel("success, X - oracle (95 % CI)")
     fig.tight_layout()
     return _save(fig, path)
+
+
+def viewer_still(view, step: int, path=None):
+    """The panels of ``gazegoal view`` at one step (a :class:`gazegoal.view.DemoView`): the live and
+    sub-goal frames with the gaze (yellow as recorded, cyan filtered), then the series over the demo
+    with the step marked: gaze, change scores with both thresholds, sub-task index and blinks."""
+    series = 4 if view.s_feat is not None else 3
+    fig = plt.figure(figsize=(11, 2.2 + 1.5 * series))
+    grid = fig.add_gridspec(1 + series, 4, height_ratios=[1.3] + [1] * series)
+    raw, filtered = view.image_gaze(view.gaze[step]), view.image_gaze(view.filtered[step])
+    goal = view.subgoal[step]
+    for i, (title, frames, t) in enumerate((("live, left", view.left, step), ("live, right", view.right, step),
+                                            ("sub-goal, left", view.left, goal), ("sub-goal, right", view.right, goal))):
+        ax = fig.add_subplot(grid[0, i])
+        ax.imshow(frames[t])
+        if i < 2:
+            eye = slice(2 * i, 2 * i + 2)
+            ax.scatter(*raw[eye], s=30, color="gold", edgecolors="k", label="gaze")
+            ax.scatter(*filtered[eye], s=30, color="deepskyblue", edgecolors="k", label="filtered")
+        ax.set_title(f"{title} (step {t})", fontsize=8)
+        ax.axis("off")
+    t = np.arange(len(view))
+    axes = [fig.add_subplot(grid[1 + k, :]) for k in range(series)]
+    for k, name in enumerate(("lx", "ly", "rx", "ry")):
+        axes[0].plot(t, view.gaze[:, k], lw=0.6, color=f"C{k}", alpha=0.5)
+        axes[0].plot(t, view.filtered[:, k], lw=1.2, color=f"C{k}", label=name)
+    axes[0].set_ylabel("gaze (px)")
+    scored = [("$s_{pos}$", view.s_pos, view.theta_pos)] + ([("$s_{feat}$", view.s_feat, view.theta_feat)]
+                                                           if view.s_feat is not None else [])
+    for ax, (label, values, (default, refined)) in zip(axes[1:], scored):
+        ax.plot(t, values, color="tab:red", lw=1.0, label=label)
+        ax.axhline(default, color="grey", ls="--", lw=0.8, label=f"default threshold {default:.3g}")
+        ax.axhline(refined, color="k", ls="--", lw=0.8, label=f"refined {refined:.3g}")
+        for b in view.default[1:-1]:
+            ax.axvline(b, color="grey", ls=":", lw=1.2)
+        for b in view.refined[1:-1]:
+            ax.axvline(b, color="k", lw=1.2)
+        for b in view.truth if view.truth is not None else []:
+            ax.axvline(b, color="tab:green", lw=3, alpha=0.4)
+        ax.set_ylabel("change score")
+    axes[-1].step(t, view.detected_subtask, where="post", color="tab:blue", label="detected sub-task")
+    if view.truth is not None:
+        axes[-1].step(t, view.true_subtask, where="post", color="tab:green", ls="--", label="true sub-task")
+    axes[-1].fill_between(t, 0, view.blink * view.detected_subtask.max(initial=1), step="post", color="grey",
+                          alpha=0.3, label="blink")
+    axes[-1].set_ylabel("sub-task")
+    axes[-1].set_xlabel(f"step ({view.rate:g} Hz)")
+    for ax in axes:
+        ax.axvline(step, color="magenta", lw=1.0)
+        ax.set_xlim(0, len(view) - 1)
+        ax.legend(fontsize=7, ncol=5, loc="upper right")
+    fig.suptitle(f"{view.name}: boundaries before (grey, dotted) and after refinement (black)"
+                 + (", true transitions (green)" if view.truth is not None else "") + f"; step {step} (magenta)",
+                 fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)
