@@ -31,7 +31,7 @@ from tqdm import tqdm
 from gazegoal.dataset import (IMAGE_KEYS, IMAGE_SIZE, DatasetError, DatasetInUse, check_image_size, demo_keys,
                               open_dataset, require_demos, write_demo, writing)
 from gazegoal.files import no_room, set_aside
-from gazegoal.machine import numerics
+from gazegoal.machine import numerics, numerics_path, on_pinned_path
 
 from .base import CONTROL_FREQ, NOMINAL_FRAME, POSITION_DIMS
 from .control import DEFAULT_LOOP, EXACT_LOOPS
@@ -164,7 +164,8 @@ def check_local_workers(workers: int) -> None:
 
 
 def _check_resumable(out: Path, meta: dict) -> None:
-    """Before anything is written: ``out`` is a gazegoal dataset collected as ``meta`` says, or, when
+    """Before anything is written: ``out`` is a gazegoal dataset collected as ``meta`` says (its
+    ``numerics`` too, where it records them: the workers' are checked as they start), or, when
     nothing can be read from it (a collection killed before HDF5 wrote its metadata), it is set aside
     under a fresh name and the collection starts afresh; any other file is refused as it is."""
     try:
@@ -184,6 +185,18 @@ def _check_resumable(out: Path, meta: dict) -> None:
             stored = data.attrs.get(key)
             if stored is not None and str(stored) != str(meta[key]):
                 raise DatasetError(f"{out}: cannot resume: it was collected with {key}={stored}, not {meta[key]}")
+
+
+def _check_numerics(out: Path, path: str) -> None:
+    """A dataset continues only under the numerics it was begun under: another path gives other demos
+    from the same seeds (:mod:`gazegoal.machine`). Files from before the attribute are not checked."""
+    if not out.exists():
+        return
+    with open_dataset(out) as f:
+        stored = f["data"].attrs.get("numerics")
+    if stored is not None and str(stored) != path:
+        raise DatasetError(f"{out}: cannot resume: it was collected under numerics {stored}, this machine's "
+                           f"workers run {path}; collect into another --out")
 
 
 def _check_room(out: Path, data: dict, index: int) -> None:
@@ -253,10 +266,28 @@ def collect(
 def _record(out: Path, task: str, demos: int, workers: int, image_size, profile: OperatorProfile,
             action_noise: float, control_loop: str, meta: dict) -> dict:
     """The collection itself, into a file this process holds the write lock of, checked resumable."""
+    # Workers are spawned, not forked: they must not inherit the open (and locked) HDF5 file, nor a
+    # numpy loaded before gazegoal pinned the numerics; one worker on the pinned path runs here.
+    pool = None
+    if workers > 1 or not on_pinned_path():
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        made_by = pool.submit(numerics).result() if pool else numerics()
+        path = json.dumps(numerics_path(made_by))
+        _check_numerics(out, path)
+        return _write(out, task, demos, workers, image_size, profile, action_noise, control_loop, meta, pool,
+                      json.dumps(made_by), path)
+    finally:
+        if pool:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _write(out: Path, task: str, demos: int, workers: int, image_size, profile: OperatorProfile, action_noise: float,
+           control_loop: str, meta: dict, pool: ProcessPoolExecutor | None, recorded_on: str, path: str) -> dict:
+    """Demos from ``pool``'s attempts (this process's without one) appended to ``out``, each marked
+    with the machine that made it."""
     seed = meta["seed"]
     failures: dict[str, int] = {}
-    # per demo, not per file: a collection resumed elsewhere holds demos of two machines
-    recorded_on = json.dumps(numerics())
     if not out.exists():
         reason = no_room(out, HEADROOM)
         if reason:
@@ -270,15 +301,13 @@ def _record(out: Path, task: str, demos: int, workers: int, image_size, profile:
             data.attrs["nominal_frame"] = list(NOMINAL_FRAME)
             data.attrs["control_freq"] = CONTROL_FREQ
             data.attrs["env_args"] = json.dumps(env_args(task, image_size or IMAGE_SIZE))
+            data.attrs["numerics"] = path
             f.flush()  # a file killed before its first demo is then an empty dataset, not an unreadable one
         done = demo_keys(f)
         next_seed = max((int(f["data"][k].attrs["seed"]) for k in done), default=seed - 1) + 1
         attempts = int(f["data"].attrs.get("attempts", 0))
         bar = tqdm(total=demos, initial=len(done), desc=f"collect {task}", unit="demo")
         start = len(done)
-        # forkserver: workers must not inherit the open (and locked) HDF5 file
-        context = multiprocessing.get_context("forkserver")
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=context) if workers > 1 else None
         try:
             while len(done) < demos:
                 batch = list(range(next_seed, next_seed + max(workers, demos - len(done))))
@@ -307,8 +336,6 @@ def _record(out: Path, task: str, demos: int, workers: int, image_size, profile:
                         break
         finally:
             bar.close()
-            if pool:
-                pool.shutdown(wait=True, cancel_futures=True)
     return {"demos": len(done), "attempts": attempts, "failures": failures, "out": str(out)}
 
 

@@ -23,10 +23,16 @@ made)::
 
 from importlib import metadata as _metadata
 
-import gymnasium as gym
+from .machine import pin as _pin
 
-from .dataset import DatasetError, Demo, load_demos
-from .envs.tasks import TASKS
+# before numpy, OpenBLAS and torch load (so every import below comes after it): the numerics of
+# every AVX2 machine, gazegoal.machine
+_pin()
+
+import gymnasium as gym  # noqa: E402
+
+from .dataset import DatasetError, Demo, load_demos  # noqa: E402
+from .envs.tasks import TASKS  # noqa: E402
 from .episodes import load_episodes
 from .goals import SCHEMES, Episode, GoalSpace
 from .pipeline import segment_dataset

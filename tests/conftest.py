@@ -7,6 +7,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest  # noqa: E402
 
+import gazegoal  # noqa: E402, F401  (first: it pins numpy's and torch's numerics before they load)
+
 # Importing open_clip (torchvision -> torch._dynamo -> triton) segfaults once MuJoCo has opened an
 # EGL context in the same process (torch 2.14, Mesa llvmpipe); tests that mix both load it first.
 import open_clip  # noqa: E402, F401
