@@ -183,6 +183,8 @@ def view(path, config: SegmenterConfig, indices, flag: str, out=None, spawn: boo
         import rerun as rr
     except ImportError:
         raise ValueError(MISSING_EXTRA) from None
+    if at is not None and not png:
+        raise ValueError(f"--at {at}: the step of a still, expected with --png FILE")
     views = load_views(path, config, indices, flag, clip_pretrained, encoder, image_size)
     out = Path(out or f"{Path(path).stem}.rrd")
     names = ", ".join(v.name for v in views)

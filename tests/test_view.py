@@ -176,6 +176,8 @@ def test_errors_in_one_line(dataset, tmp_path, monkeypatch, capsys):
     assert capsys.readouterr().err == f"gazegoal view: error: {path}: --demos 1-5 out of range (0..1)\n"
     assert main(["view", str(path), *FLAGS, "--out", str(path)]) == 2
     assert "expected a file other than the input" in capsys.readouterr().err
+    assert main(["view", str(path), *FLAGS, "--at", "5"]) == 2
+    assert capsys.readouterr().err == "gazegoal view: error: --at 5: the step of a still, expected with --png FILE\n"
     monkeypatch.setitem(sys.modules, "rerun", None)  # the view extra not installed
     assert main(["view", str(path), *FLAGS, "--out", str(tmp_path / "x.rrd")]) == 2
     assert capsys.readouterr().err == ('gazegoal view: error: needs rerun-sdk, which the view extra installs: '
