@@ -134,7 +134,11 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
     assert result.returncode == 0, result.stderr[-2000:]
     project = readme.read_text()
     assert "an old table" not in project and project.startswith("# A project") and project.endswith("The rest.\n")
-    assert "| OpenCap | demo | H2: gaze vs none | 0.9" in project and "| 5 | supported |" in project
+    (row,) = [line for line in project.splitlines() if line.startswith("| OpenCap | demo |")]
+    h2 = seed_interval(paired(load_episode_rows(tmp_path), "OpenCap", "demo", "gaze", "none"))
+    assert row.split(" | ")[3] == f"{h2.mean:+.2f} ({h2.low:+.2f} to {h2.high:+.2f}) **supported**", \
+        "README's short table: gaze - none with its interval and the verdict after Holm"
+    assert "| H1: gaze - best fixed | H2: gaze - none | H3: gaze - oracle |" in project
     page = (tmp_path / "README.md").read_text()
     assert "| gaze | " in page and "| fixed H=10 | " in page
     h1 = next(line for line in page.splitlines() if line.startswith("| H1 |"))
@@ -253,9 +257,10 @@ def test_a_side_study_known_to_the_study_gets_the_grid_of_its_plan_and_may_join_
     rows = [line for line in project.splitlines() if line.startswith("| OpenCap") or line.startswith("| WrapCandy")]
     assert [line.split(" | ")[0] for line in rows] == ["| OpenCap", "| WrapCandy", "| WrapCandy ‡"], \
         "the side study's comparison after the study's own of its task, marked"
-    side_gaze = np.mean([r["success"] for r in load_episode_rows(recollected) if r["setting"] == "gaze"])
-    assert rows[1].startswith("| WrapCandy | demo | H2: gaze vs none | 0.9")
-    assert rows[2].startswith(f"| WrapCandy ‡ | demo | H2: gaze vs none | {side_gaze:.2f} |"), "the side study's rows"
+    for row, folder in ((rows[1], study), (rows[2], recollected)):
+        h2 = seed_interval(paired(load_episode_rows(folder), "WrapCandy", "demo", "gaze", "none"))
+        assert row.split(" | ")[3].startswith(f"{h2.mean:+.2f} ({h2.low:+.2f} to {h2.high:+.2f})"), \
+            "each row quotes its own study's files"
     assert "‡ WrapCandy's whole study" in project and "(docs/results-wrapcandy-recollected/README.md)" in project
     assert "100demos" not in project, "E1's rows stay on its own page"
 

@@ -260,20 +260,38 @@ def headline_side_studies(results: Path) -> list[dict]:
     return out
 
 
+HEADLINE_HYPOTHESES = ("H1", "H2", "H3")  # the main comparisons: README's columns (the rest on the results page)
+
+
 def headline(tested: list[dict], docs: str) -> list[str]:
-    """The README's table of the paired comparisons that have run, a side study's (``side``) after
-    the study's own of its task, and the footnotes under it; ``docs``: the folder that holds
-    hypotheses.md and the results folders, as seen from the README."""
+    """README's short table of the main comparisons that have run: a row per task and goal source
+    (a side study's after the study's own of its task), a column per hypothesis with gaze - X, its
+    interval and, where decided, the verdict after Holm; the footnotes under it. ``docs``: the folder
+    that holds hypotheses.md and the results folders, as seen from the README."""
     mark = {"learned": "learned †"}
     sides = {name: "‡" * (i + 1) for i, name in enumerate(dict.fromkeys(c["side"] for c in tested if "side" in c))}
     tasks = in_order({c["task"] for c in tested}, TASKS)
-    tested = sorted(tested, key=lambda c: (tasks.index(c["task"]), list(sides).index(c["side"]) + 1 if "side" in c else 0))
-    table = [f"| task | goals | hypothesis | gaze | X | gaze - X ({LEVEL} CI) | seeds | verdict | after Holm |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
-             *[f"| {c['task']}{' ' + sides[c['side']] if 'side' in c else ''} | {mark.get(c['source'], c['source'])} | "
-               f"{c['name']}: gaze vs {c['against']} | {c['gaze']:.2f} | {c['x']:.2f} | "
-               f"{c['mean']:+.2f} ({c['low']:+.2f} to {c['high']:+.2f}) | {c['seeds']} | {c['verdict']}"
-               f"{'; ' + c['note'] if c['note'] else ''} | {c['holm_verdict']} |" for c in tested]]
+    rows: dict[tuple, dict[str, dict]] = {}
+    for c in sorted(tested, key=lambda c: (tasks.index(c["task"]), list(sides).index(c["side"]) + 1 if "side" in c
+                                           else 0, SOURCES.index(c["source"]))):
+        if c["name"] in HEADLINE_HYPOTHESES:
+            rows.setdefault((c["task"], c.get("side"), c["source"]), {})[c["name"]] = c
+
+    def cell(c: dict | None) -> str:
+        if c is None:
+            return ""
+        decided = "" if c["holm_verdict"].startswith("undetermined") else f" **{c['holm_verdict']}**"
+        return f"{c['mean']:+.2f} ({c['low']:+.2f} to {c['high']:+.2f}){decided}"
+
+    against = {h.name: h.against for h in HYPOTHESES if h.name in HEADLINE_HYPOTHESES}
+    table = ["| task | goals | " + " | ".join(f"{name}: gaze - {against[name]}" for name in HEADLINE_HYPOTHESES)
+             + " |", "| --- | --- |" + " --- |" * len(HEADLINE_HYPOTHESES),
+             *[f"| {task}{' ' + sides[side] if side else ''} | {mark.get(source, source)} | "
+               + " | ".join(cell(found.get(name)) for name in HEADLINE_HYPOTHESES) + " |"
+               for (task, side, source), found in rows.items()]]
+    table += ["", f"gaze - X in success, {LEVEL} interval over training seeds; a verdict where one is reached "
+                  "(after Holm's correction), none where undetermined. H4, H5 and each setting's success: "
+                  f"[the results page]({Path(docs, 'results', 'README.md').as_posix()})."]
     if any(c["source"] == "learned" for c in tested):
         table += ["", f"† {learned_caveat(Path(docs, 'hypotheses.md').as_posix())}"]
     for name, side_mark in sides.items():
