@@ -373,10 +373,8 @@ def test_actor_averages_the_chunks_predicted_for_each_step():
     w = np.exp(0.01 * np.arange(3))  # older predictions weigh more (ACT)
     np.testing.assert_allclose(act(obs)[:, 0], (w[0] * 2 + w[1] * 11) / w[:2].sum(), rtol=1e-6)
     np.testing.assert_allclose(act(obs)[:, 0], (w[0] * 3 + w[1] * 12 + w[2] * 21) / w.sum(), rtol=1e-6)
-    act.reset(np.array([True, False]))
-    step = act(obs)[:, 0]
-    assert step[0] == 4 and step[1] == np.float32((w[0] * 4 + w[1] * 13 + w[2] * 22) / w.sum()), \
-        "a reset env forgets its chunks, the other does not"
+    act.reset()
+    assert act(obs)[0, 0] == 4, "a new episode forgets the chunks of the last"
 
 
 def test_bc_trains_and_rolls_out_a_policy_of_action_chunks(data, tmp_path):

@@ -7,7 +7,7 @@ that uses torch).
     data.py      the dataset stages (collect, segment, render, split) and demos to tensors
     policy.py    the policy (an SB3 MLP over standardised inputs) and its training loop
     actor.py     predictions to actions (action chunks, temporal ensembling)
-    rollouts.py  evaluation in a vector env, videos
+    rollouts.py  evaluation on independent workers, videos
     selection.py the kept checkpoint chosen by rollouts from the validation demos' placements
     run.py       run(config): the whole job
     cluster.py   runs and evaluation chunks as Ray tasks (the optional ray extra)

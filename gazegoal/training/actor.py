@@ -10,8 +10,8 @@ class Actor:
     """Batched observations -> actions of a cloned policy: its mean action, or for a policy of
     action chunks the average of the predictions made for this step by the last K calls (ACT's
     temporal ensembling, an older prediction weighted exp(0.01 * its age) as in ACT); gripper
-    commands thresholded at 0 if asked. ``reset(mask)`` forgets the predictions made for envs whose
-    episode starts again.
+    commands thresholded at 0 if asked. ``reset()`` forgets every prediction: an episode starts
+    afresh, whatever ran before it.
 
         >>> import gymnasium as gym
         >>> class Constant:  # any object with SB3's predict: here one 2-step chunk of a 1-d action
@@ -37,9 +37,8 @@ class Actor:
         self.past = None  # (envs, age, step of the chunk, action): the chunk predicted `age` calls ago
         self.known = None  # (envs, age): that chunk was predicted in the env's current episode
 
-    def reset(self, mask=None) -> None:
-        if self.known is not None:
-            self.known[slice(None) if mask is None else mask] = False
+    def reset(self) -> None:
+        self.past = self.known = None
 
     def __call__(self, obs) -> np.ndarray:
         with torch.no_grad():

@@ -3,9 +3,10 @@
 A study started here can be finished on a cluster and the other way round: a task runs the very
 code a local call runs (:func:`~gazegoal.training.run.run` for a whole run, :func:`evaluate` for a
 range of evaluation episodes), writes into the same run folders under the same names, and skips
-what is already there. Each task asks Ray for ``workers`` CPUs (the vector env's processes); no
-GPU, since the policy is a 256x256 MLP trained on the CPU. Every node needs the package installed
-and the datasets and run folders on a shared filesystem (docs/cluster.md).
+what is already there. A run asks Ray for ``workers`` CPUs (its selection and evaluation workers),
+an evaluation chunk for one (its episodes run in the task's own process); no GPU, since the policy
+is a 256x256 MLP trained on the CPU. Every node needs the package installed and the datasets and
+run folders on a shared filesystem (docs/cluster.md).
 
 ``address`` is ``"local"`` (start Ray on this machine's cores) or what ``ray.init`` joins: ``"auto"``
 (the cluster this node belongs to), ``"HOST:6379"`` or ``"ray://HOST:10001"``.
@@ -23,8 +24,8 @@ from tqdm import tqdm
 from .actor import Actor
 from .config import RAY_ADDRESSES, TrainConfig
 
-# episodes per evaluation task: long enough that starting a task's envs (a few seconds) is a small
-# part of it, short enough that two workers share a 50-episode evaluation evenly
+# episodes per evaluation task: long enough that starting a task's env (a few seconds) is a small
+# part of it, short enough that a 50-episode evaluation spreads over a few CPUs
 EPISODES_PER_TASK = 10
 # seconds a cluster's address has to answer: where nothing does, ray.init retries for minutes
 CONNECT_TIMEOUT = 5
@@ -90,27 +91,24 @@ def run_all(configs: list[TrainConfig], address: str) -> list[dict | None]:
     return _gather(ray, futures, "runs", "run")
 
 
-def _evaluate_range(config: TrainConfig, act: Actor, env_kwargs: dict, start: int, episodes: int,
-                    n_envs: int) -> list[dict]:
+def _evaluate_range(config: TrainConfig, act: Actor, env_kwargs: dict, start: int, episodes: int) -> list[dict]:
     import torch
 
     from .rollouts import evaluate
 
-    torch.set_num_threads(1)  # as run() does: the vector env's processes hold the task's CPUs
-    return evaluate(config.task, env_kwargs, act, episodes, config.workers, config.seed, start=start, n_envs=n_envs)
+    torch.set_num_threads(1)  # as run() and the evaluation workers do: the task holds one CPU
+    return evaluate(config.task, env_kwargs, act, episodes, 1, config.seed, start=start)
 
 
 def evaluate_all(config: TrainConfig, act: Actor, env_kwargs: dict, address: str) -> list[dict]:
     """The configuration's evaluation episodes of ``act`` in chunks of :data:`EPISODES_PER_TASK`, one
-    Ray task each (the actor travels through Ray's object store), every chunk in a vector env of the
-    size a local evaluation uses: the same episodes."""
+    Ray task of one CPU each (the actor travels through Ray's object store): the episodes of a
+    local evaluation, which do not depend on the workers that run them."""
     ray = connect(address)
     remote = ray.remote(_evaluate_range)
-    n_envs = min(config.workers, config.eval_episodes)
     env_kwargs = {**env_kwargs, "dataset": str(Path(env_kwargs["dataset"]).resolve())}
     shared = ray.put(act)
     starts = range(0, config.eval_episodes, EPISODES_PER_TASK)
-    futures = [remote.options(num_cpus=config.workers).remote(
-        config, shared, env_kwargs, start, min(EPISODES_PER_TASK, config.eval_episodes - start), n_envs)
-        for start in starts]
+    futures = [remote.options(num_cpus=1).remote(
+        config, shared, env_kwargs, start, min(EPISODES_PER_TASK, config.eval_episodes - start)) for start in starts]
     return [episode for chunk in _gather(ray, futures, "evaluate", "chunk") for episode in chunk]

@@ -1,13 +1,25 @@
 """Evaluating a cloned policy by rollouts through ``gym.make("GazeGoal-<Task>")`` on initial states
 it never saw: held-out demos for ``goal_source="demo"`` (with or without goals), fresh seeds for
-the learned sources, in a vector env with one reset seed per episode; GIFs of the first episodes."""
+the learned sources, one reset seed per episode; GIFs of the first episodes.
+
+Episodes run on independent workers (:class:`Rollouts`): each runs whole episodes in its own env
+with its own copy of the policy, one observation at a time, and takes the next episode index as
+it becomes free; the results come back ordered by episode. An episode then depends on its index
+and its policy alone, not on the number of workers nor on the episodes a worker ran before it (a
+batched forward pass rounds otherwise than a single one, and contact can turn that rounding into
+another outcome).
+"""
 
 from __future__ import annotations
 
+import multiprocessing
+import pickle
+import traceback
+from contextlib import suppress
+from multiprocessing.connection import wait
 from pathlib import Path
 
 import gymnasium as gym
-import numpy as np
 from tqdm import tqdm
 
 from gazegoal import env_id
@@ -44,65 +56,149 @@ def eval_env_kwargs(config: TrainConfig, train: list[str], valid: list[str]) -> 
     return rollout_kwargs(config, dataset=config.dataset, demos=valid if config.goal_source == "demo" else train)
 
 
-def vector_env(task: str, env_kwargs: dict, n_envs: int) -> gym.vector.VectorEnv:
-    """``n_envs`` copies of ``gym.make("GazeGoal-<task>", **env_kwargs)``, one process each when
-    more than one, without autoreset: each episode is reset with its own seed, so episode i always
-    starts from the same initial state (held-out demo i % n for demo goals) whatever the number of
-    workers."""
-    make = lambda: gym.make(env_id(task), **env_kwargs)  # noqa: E731
-    manual = gym.vector.AutoresetMode.DISABLED
-    if n_envs > 1:
-        return gym.vector.AsyncVectorEnv([make] * n_envs, context="forkserver", autoreset_mode=manual)
-    return gym.vector.SyncVectorEnv([make], autoreset_mode=manual)
-
-
-def evaluate(task: str, env_kwargs: dict, act: Actor, episodes: int, workers: int, seed: int = 0, start: int = 0,
-             n_envs: int | None = None) -> list[dict]:
-    """Roll out ``act`` for episodes ``start`` .. ``start + episodes - 1`` in a vector env of
-    ``n_envs`` envs (default ``min(workers, episodes)``, one per core): per episode its index,
-    reset seed, success, sub-tasks done in the physics (``progress``), sub-goals reached and length.
-
-    An episode's outcome depends on its seed and on the batch size the policy sees (float rounding
-    of a batched forward pass), not on which episodes share the batch: a range evaluated alone with
-    the same ``n_envs`` gives the same episodes as the whole (how evaluation chunks on Ray match
-    a local evaluation)."""
-    vec = vector_env(task, env_kwargs, n_envs or min(workers, episodes))
-    try:
-        return roll_out(vec, act, episodes, seed, start)
-    finally:
-        vec.close()
-
-
-def roll_out(vec: gym.vector.VectorEnv, act: Actor, episodes: int, seed: int = 0, start: int = 0,
-             desc: str = "evaluate") -> list[dict]:
-    """:func:`evaluate` on an open vector env (which stays open for the next call)."""
-    n_envs = vec.num_envs
-    end = start + episodes
-    episode_of = list(range(start, start + n_envs))
-    obs, _ = vec.reset(seed=[episode_seed(seed, i) for i in episode_of])
+def play(env: gym.Env, act: Actor, seed: int, episode: int, frames: list | None = None) -> dict:
+    """Episode ``episode`` of ``act`` in ``env``, the policy seeing one observation at a time: its
+    index, reset seed, success, sub-tasks done in the physics (``progress``), sub-goals reached and
+    length; the rendered frames appended to ``frames`` when given."""
+    obs, _ = env.reset(seed=episode_seed(seed, episode))
     act.reset()
-    results, lengths = {}, np.zeros(n_envs, dtype=int)
-    bar = tqdm(total=episodes, desc=desc, unit="episode", leave=desc == "evaluate")
-    while len(results) < episodes:
-        action = act(obs)
-        obs, _, terminated, truncated, info = vec.step(action)
-        lengths += 1
-        done = np.flatnonzero(terminated | truncated)
-        for i in done:
-            if episode_of[i] < end and episode_of[i] not in results:
-                results[episode_of[i]] = {"episode": episode_of[i], "seed": episode_seed(seed, episode_of[i]),
-                                          "success": bool(info["success"][i]), "progress": int(info["progress"][i]),
-                                          "subgoals": int(info["subgoals_reached"][i]), "length": int(lengths[i])}
+    if frames is not None:
+        frames.append(env.render())
+    length, done = 0, False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(act({k: v[None] for k, v in obs.items()})[0])
+        if frames is not None:
+            frames.append(env.render())
+        length, done = length + 1, terminated or truncated
+    return {"episode": episode, "seed": episode_seed(seed, episode), "success": bool(info["success"]),
+            "progress": int(info["progress"]), "subgoals": int(info["subgoals_reached"]), "length": length}
+
+
+def evaluate(task: str, env_kwargs: dict, act: Actor, episodes: int, workers: int, seed: int = 0,
+             start: int = 0) -> list[dict]:
+    """:func:`play` of episodes ``start`` .. ``start + episodes - 1`` on ``min(workers, episodes)``
+    workers (one per core): the same episodes whatever the number of workers, and a range
+    evaluated alone gives the very episodes of the whole (how evaluation chunks on Ray match a
+    local evaluation)."""
+    with Rollouts(task, env_kwargs, min(workers, episodes)) as rollouts:
+        return rollouts(act, episodes, seed, start)
+
+
+class Rollouts:
+    """``workers`` envs of ``gym.make("GazeGoal-<task>", **env_kwargs)``: this process's own and one
+    in each of ``workers - 1`` processes, which keep theirs from one call to the next (rollout
+    selection starts them once per training); ``rollouts(act, episodes, seed, start)`` is
+    :func:`evaluate` on them. Close it (or use ``with``) when done.
+
+    The processes start by forkserver (an EGL context does not survive a fork, nor may an HDF5
+    file open here be inherited) and build their env while this process already runs episodes.
+    Each call sends every worker its own copy of ``act``; the episode indices are taken from one
+    shared counter, so no worker holds an episode another could run, and a call ends with its
+    last episode, not with the start-up of a worker that had none left to take."""
+
+    def __init__(self, task: str, env_kwargs: dict, workers: int):
+        if workers < 1:
+            raise ValueError(f"workers: expected an integer >= 1, got {workers}")
+        self.env = gym.make(env_id(task), **env_kwargs)
+        context = multiprocessing.get_context("forkserver")
+        self.shared = context.Array("q", 2)  # the current call's number and its next episode index
+        self.conns, self.processes, self.waiting = [], [], set()
+        for _ in range(workers - 1):
+            conn, theirs = context.Pipe()
+            process = context.Process(target=_serve, args=(theirs, self.shared, task, env_kwargs), daemon=True)
+            process.start()
+            theirs.close()  # theirs alone, so that a worker's death reads as the end of its pipe
+            self.conns.append(conn)
+            self.processes.append(process)
+
+    def __call__(self, act: Actor, episodes: int, seed: int = 0, start: int = 0, desc: str = "evaluate") -> list[dict]:
+        with self.shared.get_lock():
+            self.shared[0] += 1
+            self.shared[1] = start
+        call, end = self.shared[0], start + episodes
+        self.waiting = set(self.conns)  # until the call ends: then those still starting, which close() stops
+        # pickled here, not by multiprocessing, whose torch reducers would move the policy's tensors into
+        # shared memory (training goes on in them) and refuse a trained policy's cached activations
+        message = pickle.dumps((call, act, seed, end))
+        for conn in self.conns:
+            with suppress(OSError):  # a worker that failed to start has sent why: read below
+                conn.send_bytes(message)
+        results = {}
+        bar = tqdm(total=episodes, desc=desc, unit="episode", leave=desc == "evaluate")
+        while (episode := _take(self.shared, call, end)) is not None:
+            results[episode] = play(self.env, act, seed, episode)
+            bar.update(1)
+            self._receive(call, results, bar, timeout=0)
+        while len(results) < episodes:
+            self._receive(call, results, bar, timeout=None)
+        bar.close()
+        return [results[i] for i in range(start, end)]
+
+    def _receive(self, call: int, results: dict, bar: tqdm, timeout: float | None) -> None:
+        """The episodes the workers sent of call ``call``; a worker that has none left to take is
+        no longer waited for."""
+        for conn in wait(self.conns, timeout):
+            try:
+                message = conn.recv()
+            except (EOFError, ConnectionError):  # its end of the pipe closed: the process is gone
+                process = self.processes[self.conns.index(conn)]
+                process.join()
+                raise RuntimeError(f"an evaluation worker died (exit code {process.exitcode})") from None
+            if isinstance(message, str):
+                raise RuntimeError(f"an evaluation worker failed:\n{message}")
+            sent, result = message
+            if sent == call and result is None:
+                self.waiting.discard(conn)
+            elif sent == call:
+                results[result["episode"]] = result
                 bar.update(1)
-            episode_of[i] = max(episode_of) + 1  # past the last episode, an env idles until the others finish
-            lengths[i] = 0
-        if len(done) and len(results) < episodes:
-            mask = np.zeros(n_envs, dtype=bool)
-            mask[done] = True
-            obs, _ = vec.reset(seed=[episode_seed(seed, i) for i in episode_of], options={"reset_mask": mask})
-            act.reset(mask)
-    bar.close()
-    return [results[i] for i in range(start, end)]
+
+    def close(self) -> None:
+        for conn, process in zip(self.conns, self.processes):
+            if conn in self.waiting:  # still starting, or a call failed: what it would do is wanted by nobody
+                process.terminate()
+            with suppress(OSError):  # between calls a worker waits for the next: None ends it
+                conn.send_bytes(pickle.dumps(None))
+            process.join()
+            conn.close()
+        self.env.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _take(shared, call: int, end: int) -> int | None:
+    """The next episode index of call ``call``; None once every one is taken, or the call is over."""
+    with shared.get_lock():
+        episode = shared[1]
+        if shared[0] != call or episode >= end:
+            return None
+        shared[1] = episode + 1
+        return episode
+
+
+def _serve(conn, shared, task: str, env_kwargs: dict) -> None:
+    """A worker process: per call ``(call, act, seed, end)``, :func:`play` of the indices it takes,
+    each result sent as ``(call, result)`` as it ends, then ``(call, None)``; its error's traceback
+    (a str) instead if one fails."""
+    import torch
+
+    torch.set_num_threads(1)  # one core per worker; run() holds this process's policy to one thread too
+    try:
+        env = gym.make(env_id(task), **env_kwargs)
+        while (message := pickle.loads(conn.recv_bytes())) is not None:
+            call, act, seed, end = message
+            while (episode := _take(shared, call, end)) is not None:
+                conn.send((call, play(env, act, seed, episode)))
+            conn.send((call, None))
+        env.close()
+    except EOFError:
+        pass  # the evaluating process is gone: nobody to answer
+    except Exception:
+        conn.send(traceback.format_exc())
 
 
 def save_videos(folder: Path, config: TrainConfig, env_kwargs: dict, act: Actor) -> None:
@@ -111,14 +207,8 @@ def save_videos(folder: Path, config: TrainConfig, env_kwargs: dict, act: Actor)
 
     env = gym.make(env_id(config.task), render_mode="rgb_array", image_size=(240, 135), **env_kwargs)
     for i in tqdm(range(config.videos), desc="videos", unit="episode"):
-        obs, _ = env.reset(seed=episode_seed(config.seed, i))
-        act.reset()
-        frames, done = [env.render()], False
-        while not done:
-            obs, _, terminated, truncated, info = env.step(act({k: v[None] for k, v in obs.items()})[0])
-            frames.append(env.render())
-            done = terminated or truncated
-        outcome = "success" if info["success"] else "failure"
+        frames = []
+        outcome = "success" if play(env, act, config.seed, i, frames)["success"] else "failure"
         Image.fromarray(frames[0]).save(folder / f"rollout_{i}_{outcome}.gif", save_all=True, loop=0,
                                         duration=1000 // CONTROL_FREQ,
                                         append_images=[Image.fromarray(f) for f in frames[1:]])

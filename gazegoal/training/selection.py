@@ -16,7 +16,7 @@ import numpy as np
 
 from .actor import Actor
 from .config import TrainConfig
-from .rollouts import roll_out, rollout_kwargs, vector_env
+from .rollouts import Rollouts, rollout_kwargs
 
 
 def selection_env_kwargs(config: TrainConfig, valid: list[str]) -> dict:
@@ -28,25 +28,26 @@ def selection_env_kwargs(config: TrainConfig, valid: list[str]) -> dict:
 class RolloutSelection:
     """``select(policy)`` for :func:`~gazegoal.training.policy.fit`: the policy's success rate and
     mean sub-tasks done over ``min(config.select_episodes, len(valid))`` rollouts, one per validation
-    demo (a deterministic policy from one placement does the same every time). The vector env stays
-    open across checks; close it (or use ``with``) when training ends."""
+    demo (a deterministic policy from one placement does the same every time), on the workers of
+    an evaluation (:class:`~.rollouts.Rollouts`), which stay up across checks; close it (or use
+    ``with``) when training ends."""
 
     def __init__(self, config: TrainConfig, valid: list[str], action_dim: int, gripper_dims: list[int]):
         self.episodes = min(config.select_episodes, len(valid))
         self.seed, self.action_dim, self.gripper_dims = config.seed, action_dim, gripper_dims
         self.binary_gripper = config.binary_gripper
-        self.vec = vector_env(config.task, selection_env_kwargs(config, valid),
-                              min(config.workers, self.episodes))
+        workers = min(config.workers, self.episodes)
+        self.rollouts = Rollouts(config.task, selection_env_kwargs(config, valid), workers)
 
     def __call__(self, policy) -> dict:
         act = Actor(policy, self.action_dim, self.gripper_dims, self.binary_gripper)
         # episode i starts from validation demo (10000 + 1000 seed + i) % n: consecutive episodes, distinct demos
-        results = roll_out(self.vec, act, self.episodes, self.seed, desc="select")
+        results = self.rollouts(act, self.episodes, self.seed, desc="select")
         return {"select_success": float(np.mean([r["success"] for r in results])),
                 "select_progress": float(np.mean([r["progress"] for r in results]))}
 
     def close(self) -> None:
-        self.vec.close()
+        self.rollouts.close()
 
     def __enter__(self):
         return self
