@@ -27,7 +27,7 @@ from robosuite.models.arenas import TableArena
 from robosuite.models.tasks import ManipulationTask
 from robosuite.utils.observables import Observable
 
-from gazegoal.dataset import IMAGE_SIZE, NOMINAL_FRAME, check_image_size  # gaze is stored in pixels of NOMINAL_FRAME
+from gazegoal.constants import IMAGE_SIZE, NOMINAL_FRAME, check_image_size  # gaze is stored in pixels of NOMINAL_FRAME
 
 from .control import DEFAULT_LOOP, ControlLoop, check_loop
 

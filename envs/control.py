@@ -30,9 +30,7 @@ import numpy as np
 from robosuite.controllers.parts.arm.osc import OperationalSpaceController
 from robosuite.utils.control_utils import nullspace_torques, opspace_matrices, orientation_error
 
-LOOPS = ("lean", "fast", "stock")
-DEFAULT_LOOP = "lean"
-EXACT_LOOPS = ("lean", "stock")  # the loops that give robosuite's trajectories bit for bit
+from gazegoal.constants import DEFAULT_LOOP, EXACT_LOOPS, LOOPS  # noqa: F401
 
 
 def check_loop(name: str) -> str:

@@ -16,7 +16,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from gazegoal.dataset import IMAGE_SIZE
+from gazegoal.constants import IMAGE_SIZE
 
 from .base import CONTROL_FREQ, GRIPPER_DIMS
 from .control import DEFAULT_LOOP

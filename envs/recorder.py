@@ -28,8 +28,8 @@ import numpy as np
 import robosuite
 from tqdm import tqdm
 
-from gazegoal.dataset import (IMAGE_KEYS, IMAGE_SIZE, DatasetError, DatasetInUse, check_image_size, demo_keys,
-                              open_dataset, require_demos, write_demo, writing)
+from gazegoal.dataset import (IMAGE_KEYS, IMAGE_SIZE, DatasetError, DatasetInUse, demo_keys, open_dataset,
+                              require_demos, write_demo, writing)
 from gazegoal.files import no_room, set_aside
 from gazegoal.machine import numerics, numerics_path, on_pinned_path
 
@@ -44,15 +44,6 @@ log = logging.getLogger(__name__)
 MAX_STEPS = 600
 DATASET_HEADER = 4096  # bytes of HDF5 metadata per dataset, at most (about 1.1 KB measured)
 HEADROOM = 65536  # bytes a demo's write adds besides its datasets: masks, attributes, what closing writes
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    """'320x180' -> (320, 180)."""
-    try:
-        width, height = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise ValueError(f"bad image size {text!r}: expected WIDTHxHEIGHT, for example 320x180") from None
-    return check_image_size(width, height)
 
 
 @dataclass

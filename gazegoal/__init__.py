@@ -21,6 +21,7 @@ made)::
     20
 """
 
+from importlib import import_module as _import_module
 from importlib import metadata as _metadata
 
 from .machine import pin as _pin
@@ -31,13 +32,28 @@ _pin()
 
 import gymnasium as gym  # noqa: E402
 
-from .dataset import DatasetError, Demo, load_demos  # noqa: E402
-from .envs.tasks import TASKS  # noqa: E402
-from .episodes import load_episodes
-from .goals import SCHEMES, Episode, GoalSpace
-from .pipeline import segment_dataset
-from .segment import GazeSegmenter, SegmenterConfig, Segmentation
-from .wrappers import DemoGoals, DemoStarts, LearnedGoals, SubgoalWrapper
+from .envs.tasks import TASKS  # noqa: E402  (names and step limits only: no robosuite)
+
+# the public names and the stage each comes from, imported when first used: ``import gazegoal.segment``
+# then loads the segmenter alone (no h5py), a flag or a config no simulator
+_EXPORTS = {
+    "DatasetError": "dataset", "Demo": "dataset", "load_demos": "dataset",
+    "SegmenterConfig": "segment", "GazeSegmenter": "segment", "Segmentation": "segment",
+    "segment_dataset": "pipeline",
+    "SCHEMES": "goals", "GoalSpace": "goals", "Episode": "goals", "load_episodes": "episodes",
+    "SubgoalWrapper": "wrappers", "DemoGoals": "wrappers", "LearnedGoals": "wrappers", "DemoStarts": "wrappers",
+}
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(_import_module(f".{_EXPORTS[name]}", __name__), name)
+    raise AttributeError(f"module 'gazegoal' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_EXPORTS})
+
 
 __version__ = _metadata.version("gazegoal")  # the installed metadata: pyproject.toml's at install
 ENV_ID = "GazeGoal-{}"  # a task's Gymnasium id

@@ -22,7 +22,8 @@ IMAGE_SIZE_FLAG = "x".join(map(str, IMAGE_SIZE))
 
 
 def _collect(args) -> int:
-    from gazegoal.envs.recorder import collect, parse_size
+    from gazegoal.constants import parse_size
+    from gazegoal.envs.recorder import collect
 
     image_size = None if args.no_images else parse_size(args.images)
     summary = collect(
@@ -44,7 +45,8 @@ def _collect(args) -> int:
 
 
 def _render(args) -> int:
-    from gazegoal.envs.recorder import parse_size, render_dataset
+    from gazegoal.constants import parse_size
+    from gazegoal.envs.recorder import render_dataset
 
     frames = render_dataset(args.dataset, parse_size(args.images))
     print(f"rendered {frames} stereo frames into {args.dataset}")

@@ -37,13 +37,11 @@ import h5py
 import numpy as np
 from filelock import FileLock, Timeout
 
+# the format's sizes and keys, named here as well as in their leaf module
+from .constants import IMAGE_KEYS, IMAGE_SIDES, IMAGE_SIZE, NOMINAL_FRAME, VALID_FRACTION, check_image_size  # noqa: F401
+
 log = logging.getLogger(__name__)
 
-NOMINAL_FRAME = (1280, 720)
-IMAGE_SIZE = (320, 180)  # (width, height) of the stereo frames a collection records unless told
-IMAGE_SIDES = (8, 4096)  # the smallest and largest side, in pixels, a camera renders
-IMAGE_KEYS = ("obs/stereo_left_image", "obs/stereo_right_image")  # a demo's frames, left eye then right
-VALID_FRACTION = 0.2  # the demos held out by the default split (robomimic's masks, bc.py's --valid-fraction)
 UNFINISHED = "unfinished"  # where a demo is written before it moves into data/
 
 
@@ -122,14 +120,6 @@ def demo_keys(f: h5py.File) -> list[str]:
     # "complete": files written before demos were staged under unfinished/ may hold half a demo in data/
     keys = [k for k in f["data"] if k.startswith("demo_") and f["data"][k].attrs.get("complete", False)]
     return sorted(keys, key=lambda k: int(k.split("_")[1]))
-
-
-def check_image_size(width: int, height: int) -> tuple[int, int]:
-    """A stereo image size ``(width, height)``, refused in one line when a side lies outside IMAGE_SIDES."""
-    low, high = IMAGE_SIDES
-    if not (low <= width <= high and low <= height <= high):
-        raise ValueError(f"image size: expected each side {low} to {high} pixels, got {width}x{height}")
-    return int(width), int(height)
 
 
 def require_demos(f: h5py.File, path) -> list[str]:

@@ -10,7 +10,7 @@ placements the goal-conditioned schemes are evaluated on).
 from __future__ import annotations
 
 from .dataset import IMAGE_SIZE
-from .envs.control import DEFAULT_LOOP
+from .constants import DEFAULT_LOOP
 from .envs.gym_env import TaskEnv
 from .episodes import attach_goal_images, load_episodes
 from .features import DEFAULT_PRETRAINED

@@ -155,7 +155,8 @@ def _frames(path: Path, demos, image_size: str | None) -> list[tuple[np.ndarray,
 
 def _render(task: str, states: list[np.ndarray], image_size: str | None):
     """Stereo frames of stored states, rendered as ``gazegoal render`` renders them."""
-    from gazegoal.envs.recorder import env_render, parse_size
+    from gazegoal.constants import parse_size
+    from gazegoal.envs.recorder import env_render
     from gazegoal.envs.tasks import make_task
 
     env = make_task(task, image_size=parse_size(image_size) if image_size else IMAGE_SIZE, render_images=True)

@@ -23,10 +23,8 @@ import math
 from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 
-from gazegoal.envs.control import DEFAULT_LOOP, LOOPS
+from gazegoal.constants import DEFAULT_LOOP, LOOPS, VALID_FRACTION, parse_size
 from gazegoal.envs.tasks import TASKS
-from gazegoal.dataset import VALID_FRACTION
-from gazegoal.envs.recorder import parse_size
 from gazegoal.features import DEFAULT_PRETRAINED, missing_checkpoint
 from gazegoal.goals import DEFAULT_HORIZON, GOAL_IMAGES, GOAL_SOURCES, SCHEMES, check_scheme, check_source
 from gazegoal.wrappers import DEFAULT_SLACK

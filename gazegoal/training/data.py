@@ -136,7 +136,8 @@ def ensure_test_dataset(config: TrainConfig, segmentation: dict) -> Path:
 
 
 def ensure_images(path: Path, size: str) -> None:
-    from gazegoal.envs.recorder import parse_size, render_dataset
+    from gazegoal.constants import parse_size
+    from gazegoal.envs.recorder import render_dataset
 
     with open_dataset(path) as f:
         if all(IMAGE_KEYS[0] in f["data"][k] for k in demo_keys(f)):
