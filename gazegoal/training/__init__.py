@@ -16,7 +16,15 @@ that uses torch).
     metrics = run(TrainConfig(goals="gaze", eval_episodes=10))
 """
 
-from .config import TrainConfig, parse_config
-from .run import run
+from importlib import import_module as _import_module
+
+# imported when first used: a flag, a config or a report needs config.py alone, not torch
+_EXPORTS = {"TrainConfig": "config", "parse_config": "config", "run": "run"}
 
 __all__ = ["TrainConfig", "parse_config", "run"]
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(_import_module(f".{_EXPORTS[name]}", __name__), name)
+    raise AttributeError(f"module 'gazegoal.training' has no attribute {name!r}")
