@@ -30,6 +30,7 @@ from robosuite.utils.observables import Observable
 from gazegoal.constants import IMAGE_SIZE, NOMINAL_FRAME, check_image_size  # gaze is stored in pixels of NOMINAL_FRAME
 
 from .control import DEFAULT_LOOP, ControlLoop, check_loop
+from .placements import TRAIN, region
 
 CAMERAS = ("head_left", "head_right")
 CONTROL_FREQ = 10
@@ -93,6 +94,8 @@ class DualArmTask(TwoArmEnv):
         control_loop: what runs the physics substeps of a control step (:mod:`envs.control`):
             ``"lean"`` (bit-identical to robosuite's, several times faster), ``"fast"`` (compiled
             torques, equal to rounding) or ``"stock"`` (robosuite's own loop).
+        placements: the region objects and arms start in (:mod:`envs.placements`); ``"train"``,
+            the default, is the task's training ranges.
         use_object_obs: accepted for robomimic, which passes it to every robosuite task; only True.
         **kwargs: robosuite's own (``has_renderer``, ``use_camera_obs``, ...), as ``robosuite.make``
             and robomimic's ``EnvUtils.create_env_from_metadata`` pass them.
@@ -108,9 +111,11 @@ class DualArmTask(TwoArmEnv):
         horizon: int = 600,
         seed: int | None = None,
         control_loop: str = DEFAULT_LOOP,
+        placements: str = TRAIN,
         use_object_obs: bool = True,
         **kwargs,
     ):
+        self.region = region(type(self), placements)  # before robosuite's first reset
         if use_object_obs is not True:  # robomimic's EnvRobosuite passes it, as for robosuite's own tasks
             raise ValueError(f"use_object_obs: expected True (a gazegoal task always observes its objects), "
                              f"got {use_object_obs!r}")
@@ -149,6 +154,9 @@ class DualArmTask(TwoArmEnv):
         return {}
 
     policy_object_keys: tuple[str, ...] = ()  # the object sensors a policy sees
+    placement: dict[str, tuple[float, float]] = {}  # the training ranges of the reset's draws (envs.placements)
+    placement_shift = ""  # the draw a "y" region moves beyond its range
+    placement_yaws: tuple[str, ...] = ()  # the bounded yaws a "yaw" region moves beyond their ranges
     operator = "literature"  # the name of the operator whose demos the task records (envs.oracle.PROFILES)
 
     def policy_keys(self) -> list[str]:
@@ -173,6 +181,14 @@ class DualArmTask(TwoArmEnv):
     def glance_points(self) -> dict[str, np.ndarray]:
         """Other scene points an operator may glance at."""
         return {}
+
+    def place_objects(self) -> None:
+        """Put the objects where this episode's draws say (:meth:`draw`), the arms at home."""
+        raise NotImplementedError
+
+    def draw(self, variable: str) -> float:
+        """This episode's value of ``variable``, a key of :attr:`placement`, in the task's region."""
+        return self.region.draw(self, variable)
 
     def start_episode(self) -> None:
         """Called after every reset (or restored initial state): record what success compares to."""
@@ -214,6 +230,11 @@ class DualArmTask(TwoArmEnv):
         self.cur_time += self.control_timestep
         reward, done, info = self._post_action(action)
         return self._get_observations(), reward, done, info
+
+    def _reset_internal(self):
+        super()._reset_internal()  # the arms at home
+        self.place_objects()
+        self.region.move_arms(self)  # after every object's draws: those stay the training region's
 
     # ---------------------------------------------------------------- scene
     def _load_model(self):

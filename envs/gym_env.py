@@ -20,6 +20,7 @@ from gazegoal.constants import IMAGE_SIZE
 
 from .base import CONTROL_FREQ, GRIPPER_DIMS
 from .control import DEFAULT_LOOP
+from .placements import TRAIN
 from .tasks import make_task
 
 
@@ -33,12 +34,12 @@ class TaskEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_FREQ}
 
     def __init__(self, task: str = "OpenCap", image_size=IMAGE_SIZE, render_mode: str | None = None,
-                 control_loop: str = DEFAULT_LOOP):
+                 control_loop: str = DEFAULT_LOOP, placements: str = TRAIN):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: expected None or 'rgb_array', got {render_mode!r}")
         self.task_name, self.render_mode = task, render_mode
         self.task = make_task(task, image_size=tuple(image_size), render_images=render_mode is not None,
-                              control_loop=control_loop)
+                              control_loop=control_loop, placements=placements)
         self.task.reset()
         obs = self._observe()
         self.observation_space = gym.spaces.Dict(

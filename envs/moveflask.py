@@ -36,6 +36,14 @@ GRASP_HEIGHT = 0.06  # above the flask's bottom
 LIFT = 0.05  # the flask's bottom clears the walls by 3 cm
 SUCCESS_XY = 0.012
 MAX_TILT = np.deg2rad(15)
+# the training ranges of the reset's draws (envs.placements): the rack's position and yaw, the flask's yaw
+PLACEMENT = {
+    "rack_x": (-0.1, -0.04),
+    "rack_y": (-0.03, 0.02),
+    "rack_yaw": (-0.15, 0.15),
+    "flask_yaw": (-np.pi, np.pi),
+}
+
 
 class MoveFlask(DualArmTask):
     """Single-arm pick and place between the slots of a rack (see the module docstring)."""
@@ -44,6 +52,9 @@ class MoveFlask(DualArmTask):
     landmark_names = ("flask", "target")
     operator = "second"
     policy_object_keys = ("flask_pos", "flask_up", "rack_pos", "target_pos", "robot0_to_flask", "flask_to_target")
+    placement = PLACEMENT
+    placement_shift = "rack_y"  # the flask stands in the rack: it moves with it
+    placement_yaws = ("rack_yaw",)
     goal_spec = {
         "robot0_eef_pos": 0.02,
         "robot1_eef_pos": 0.03,
@@ -104,18 +115,17 @@ class MoveFlask(DualArmTask):
         self.flask_geoms = ["moveflask_flask_body"]
 
     # ---------------------------------------------------------------- episode
-    def _reset_internal(self):
-        super()._reset_internal()
-        x = self.rng.uniform(-0.1, -0.04)
-        y = self.rng.uniform(-0.03, 0.02)
-        yaw = self.rng.uniform(-0.15, 0.15)
+    def place_objects(self):
+        x = self.draw("rack_x")
+        y = self.draw("rack_y")
+        yaw = self.draw("rack_yaw")
         rack_quat = yaw_quat(yaw)
         rack_pos = np.array([x, y, self.table_offset[2]])
         self.sim.data.set_joint_qpos("moveflask_rack_joint", np.concatenate([rack_pos, rack_quat]))
         self.start_slot = int(self.rng.integers(SLOTS))
         self.target_slot = int((self.start_slot + self.rng.integers(1, SLOTS)) % SLOTS)
         offset = np.array([0.0, (self.start_slot - (SLOTS - 1) / 2) * SLOT_PITCH, 2 * RACK_HALF[2] + 0.001])
-        flask_yaw = self.rng.uniform(-np.pi, np.pi)
+        flask_yaw = self.draw("flask_yaw")
         flask_quat = yaw_quat(flask_yaw)
         flask_pos = rack_pos + T.quat2mat(T.convert_quat(rack_quat, to="xyzw")) @ offset
         self.sim.data.set_joint_qpos("moveflask_flask_joint", np.concatenate([flask_pos, flask_quat]))

@@ -49,6 +49,12 @@ THREAD_FRICTION = 0.08  # N m of thread friction torque
 SUCCESS_LIFT = 0.05
 MAX_TILT = np.deg2rad(15)
 MAX_SHIFT = 0.05
+# the training ranges of the reset's draws (envs.placements): the bottle's position on the table and yaw
+PLACEMENT = {
+    "bottle_x": (-0.12, -0.03),
+    "bottle_y": (0.0, 0.06),  # further right, the left forearm meets the right upper arm
+    "bottle_yaw": (-np.pi, np.pi),
+}
 
 
 class OpenCap(DualArmTask):
@@ -57,6 +63,8 @@ class OpenCap(DualArmTask):
     subtasks = ("hold_bottle", "remove_cap")
     landmark_names = ("bottle", "cap")
     policy_object_keys = ("bottle_pos", "bottle_up", "cap_pos", "cap_turn", "robot0_to_hold", "robot1_to_cap")
+    placement = PLACEMENT
+    placement_shift = "bottle_y"  # the bottle's yaw spans the whole turn: no yaw region
     # goal space: observation key -> tolerance (max abs difference) for "reached"
     goal_spec = {
         "robot0_eef_pos": 0.03,
@@ -127,12 +135,11 @@ class OpenCap(DualArmTask):
         self.cap_geoms = ["opencap_cap_geom"]
 
     # ---------------------------------------------------------------- episode
-    def _reset_internal(self):
-        super()._reset_internal()
+    def place_objects(self):
         self.hold_z = 0.0
-        x = self.rng.uniform(-0.12, -0.03)
-        y = self.rng.uniform(0.0, 0.06)  # further right, the left forearm meets the right upper arm
-        yaw = self.rng.uniform(-np.pi, np.pi)
+        x = self.draw("bottle_x")
+        y = self.draw("bottle_y")
+        yaw = self.draw("bottle_yaw")
         quat_wxyz = yaw_quat(yaw)
         bottle_pos = np.array([x, y, self.table_offset[2]])
         self.sim.data.set_joint_qpos("opencap_bottle_joint", np.concatenate([bottle_pos, quat_wxyz]))

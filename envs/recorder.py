@@ -37,6 +37,7 @@ from .base import CONTROL_FREQ, NOMINAL_FRAME, POSITION_DIMS
 from .control import DEFAULT_LOOP, EXACT_LOOPS
 from .expert import Expert
 from .oracle import GazeOracle, OperatorProfile, operator_profile
+from .placements import TRAIN, region
 from .tasks import make_task, task_class
 
 log = logging.getLogger(__name__)
@@ -126,11 +127,11 @@ _WORKER_ENVS: dict = {}  # per process: (task, image size) -> environment, reuse
 
 
 def _worker_attempt(args) -> Attempt:
-    task, seed, profile, image_size, action_noise, control_loop = args
-    key = (task, image_size, control_loop)
+    task, seed, profile, image_size, action_noise, control_loop, placements = args
+    key = (task, image_size, control_loop, placements)
     if key not in _WORKER_ENVS:
         _WORKER_ENVS[key] = make_task(task, image_size=image_size or IMAGE_SIZE, render_images=image_size is not None,
-                                      control_loop=control_loop)
+                                      control_loop=control_loop, placements=placements)
     try:
         return run_episode(_WORKER_ENVS[key], seed, profile, images=image_size is not None, action_noise=action_noise)
     except Exception as exc:  # a MuJoCo error is a failed attempt, not a failed collection
@@ -138,12 +139,12 @@ def _worker_attempt(args) -> Attempt:
         return Attempt(seed, False, f"simulation error: {exc}")
 
 
-def env_args(task: str, image_size: tuple[int, int]) -> dict:
+def env_args(task: str, image_size: tuple[int, int], placements: str = TRAIN) -> dict:
     """robomimic's environment metadata: ``EnvUtils.create_env_from_metadata`` rebuilds the task from
     it once ``gazegoal.envs`` is imported (type 1: a robosuite environment, ``robosuite.make(name,
     **env_kwargs)``)."""
     return {"env_name": task, "type": 1, "env_version": robosuite.__version__,
-            "env_kwargs": {"image_size": list(image_size)}}
+            "env_kwargs": {"image_size": list(image_size), "placements": placements}}
 
 
 def check_local_workers(workers: int) -> None:
@@ -172,8 +173,8 @@ def _check_resumable(out: Path, meta: dict) -> None:
         if not isinstance(data, h5py.Group) or "task" not in data.attrs:
             raise DatasetError(f"{out}: cannot resume: not a gazegoal dataset (no data group with a task "
                                f"attribute); choose another --out")
-        for key in ("task", "seed", "image_size", "operator", "action_noise"):
-            stored = data.attrs.get(key)
+        for key in ("task", "seed", "image_size", "operator", "action_noise", "placements"):
+            stored = data.attrs.get(key, TRAIN if key == "placements" else None)  # files before regions: train
             if stored is not None and str(stored) != str(meta[key]):
                 raise DatasetError(f"{out}: cannot resume: it was collected with {key}={stored}, not {meta[key]}")
 
@@ -211,12 +212,13 @@ def collect(
     profile: OperatorProfile | str | None = None,
     action_noise: float = 0.0,
     control_loop: str = DEFAULT_LOOP,
+    placements: str = TRAIN,
 ) -> dict:
     """Collect ``demos`` successful demonstrations into ``out``; returns a summary.
 
     ``control_loop`` is one of the loops that reproduce robosuite's trajectories bit for bit
     (:data:`~envs.control.EXACT_LOOPS`), so a dataset depends on its seeds alone, never on how fast
-    it was simulated.
+    it was simulated. ``placements`` names the region the scenes are drawn from (:mod:`envs.placements`).
     """
     if control_loop not in EXACT_LOOPS:
         raise ValueError(f"control_loop: expected one of {', '.join(EXACT_LOOPS)} (datasets are recorded "
@@ -232,6 +234,7 @@ def collect(
     check_local_workers(workers)
     # the task is named before any work: the workers would otherwise fail every attempt, forever
     task_operator = task_class(task).operator
+    region(task_class(task), placements)
     if not isinstance(profile, OperatorProfile):  # a preset's name, by default the task's operator
         profile = operator_profile(profile or task_operator)
     out = Path(out)
@@ -247,6 +250,7 @@ def collect(
         "image_size": json.dumps(list(image_size) if image_size else None),
         "operator": json.dumps(profile.to_dict()),
         "action_noise": float(action_noise),
+        "placements": placements,
     }
     with writing(out, create=True):  # before anything is moved aside or appended: a second collection is refused
         if resume and out.exists():
@@ -291,7 +295,7 @@ def _write(out: Path, task: str, demos: int, workers: int, image_size, profile: 
             data.attrs["total"] = 0
             data.attrs["nominal_frame"] = list(NOMINAL_FRAME)
             data.attrs["control_freq"] = CONTROL_FREQ
-            data.attrs["env_args"] = json.dumps(env_args(task, image_size or IMAGE_SIZE))
+            data.attrs["env_args"] = json.dumps(env_args(task, image_size or IMAGE_SIZE, meta["placements"]))
             data.attrs["numerics"] = path
             f.flush()  # a file killed before its first demo is then an empty dataset, not an unreadable one
         done = demo_keys(f)
@@ -302,7 +306,7 @@ def _write(out: Path, task: str, demos: int, workers: int, image_size, profile: 
         try:
             while len(done) < demos:
                 batch = list(range(next_seed, next_seed + max(workers, demos - len(done))))
-                jobs = [(task, s, profile, image_size, action_noise, control_loop) for s in batch]
+                jobs = [(task, s, profile, image_size, action_noise, control_loop, meta["placements"]) for s in batch]
                 results = pool.map(_worker_attempt, jobs) if pool else map(_worker_attempt, jobs)
                 for attempt in results:
                     next_seed = attempt.seed + 1

@@ -39,6 +39,17 @@ PLACE_TOLERANCE = 0.025
 FOLDED = np.deg2rad(150)
 U = np.array([1.0, 1.0, 0.0]) / np.sqrt(2)  # from the fold line towards the corner (sheet frame)
 V = np.array([1.0, -1.0, 0.0]) / np.sqrt(2)  # along the fold line
+# the training ranges of the reset's draws (envs.placements): the sheet's pose, the candy's beside it
+PLACEMENT = {
+    "sheet_yaw": (-0.3, 0.3),
+    "sheet_x": (-0.13, -0.07),
+    "sheet_y": (0.06, 0.09),
+    # the candy lies this far right of the sheet's centre: clear of the sheet, and left of the right
+    # upper arm, which hides the table's right edge from the right eye
+    "candy_gap": (0.165, 0.185),
+    "candy_x": (-0.05, 0.02),
+    "candy_yaw": (-0.6, 0.6),
+}
 
 
 def _prism(points_xy: np.ndarray) -> str:
@@ -53,6 +64,9 @@ class WrapCandy(DualArmTask):
     landmark_names = ("candy", "centre", "corner", "fold")
     policy_object_keys = ("candy_pos", "candy_yaw", "sheet_pos", "sheet_yaw", "flap_angle", "tab_pos",
                           "robot0_to_candy", "candy_to_centre", "robot1_to_tab")
+    placement = PLACEMENT
+    placement_shift = "sheet_y"  # the candy keeps its gap to the sheet: both move
+    placement_yaws = ("sheet_yaw", "candy_yaw")
     goal_spec = {
         "robot0_eef_pos": 0.03,
         "robot1_eef_pos": 0.03,
@@ -134,19 +148,16 @@ class WrapCandy(DualArmTask):
         self.tab_geoms = ["wrapcandy_tab"]
 
     # ---------------------------------------------------------------- episode
-    def _reset_internal(self):
-        super()._reset_internal()
+    def place_objects(self):
         top = self.table_offset[2]
-        sheet_yaw = self.rng.uniform(-0.3, 0.3)
-        sheet = np.array([self.rng.uniform(-0.13, -0.07), self.rng.uniform(0.06, 0.09), top + THICKNESS])
+        sheet_yaw = self.draw("sheet_yaw")
+        sheet = np.array([self.draw("sheet_x"), self.draw("sheet_y"), top + THICKNESS])
         self.sim.data.set_joint_qpos("wrapcandy_sheet_joint", np.concatenate([sheet, yaw_quat(sheet_yaw)]))
         self.sim.data.qpos[self.fold_qpos] = 0.0
         self.sim.data.qpos[self.tab_qpos] = 0.0
-        # clear of the sheet, and left of the right upper arm, which hides the table's right edge
-        # from the right eye
-        candy_y = sheet[1] - self.rng.uniform(0.165, 0.185)
-        candy = np.array([self.rng.uniform(-0.05, 0.02), candy_y, top + CANDY_HALF[2]])
-        candy_yaw = self.rng.uniform(-0.6, 0.6)
+        candy_y = sheet[1] - self.draw("candy_gap")
+        candy = np.array([self.draw("candy_x"), candy_y, top + CANDY_HALF[2]])
+        candy_yaw = self.draw("candy_yaw")
         self.sim.data.set_joint_qpos("wrapcandy_candy_joint", np.concatenate([candy, yaw_quat(candy_yaw)]))
         self.sim.forward()
         self._sheet_start = sheet.copy()

@@ -13,6 +13,7 @@ from .experiments import (ABLATIONS, POSITION_ONLY, SWEEP_THETA_POS, SWEEP_WINDO
                           write_rows)
 from .features import DEFAULT_ENCODER, DEFAULT_PRETRAINED, ENCODERS
 from .dataset import IMAGE_SIZE
+from .envs.placements import TRAIN
 from .files import write_csv, write_json
 from .metrics import TOLERANCE
 from .segment import BLINKS, SegmenterConfig
@@ -36,6 +37,7 @@ def _collect(args) -> int:
         resume=args.resume,
         action_noise=args.action_noise,
         profile=args.operator,
+        placements=args.placements,
     )
     print(
         f"wrote {summary['demos']} {args.task} demos to {summary['out']} "
@@ -231,6 +233,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a named operator of gazegoal.envs.oracle.PROFILES (default: the task's own)")
     p.add_argument("--action-noise", type=float, default=0.0,
                    help="std of the noise on executed position commands (DART); labels stay clean")
+    p.add_argument("--placements", default=TRAIN, metavar="NAME",
+                   help="the region scenes are drawn from (gazegoal.envs.placements; default train, the training ranges)")
     p.set_defaults(func=_collect)
 
     p = sub.add_parser("render", parents=[common], help="add stereo images to a dataset by replaying its states")

@@ -12,6 +12,7 @@ from __future__ import annotations
 from .dataset import IMAGE_SIZE
 from .constants import DEFAULT_LOOP
 from .envs.gym_env import TaskEnv
+from .envs.placements import TRAIN
 from .episodes import attach_goal_images, load_episodes
 from .features import DEFAULT_PRETRAINED
 from .goals import DEFAULT_HORIZON, GOAL_SOURCES, GoalSpace, check_scheme, check_source
@@ -31,13 +32,16 @@ def make_env(
     goal_images: str | None = None,
     clip_pretrained: str | None = DEFAULT_PRETRAINED,
     control_loop: str = DEFAULT_LOOP,
+    placements: str = TRAIN,
 ):
     """A goal-conditioned task; ``demos`` picks the dataset's demos a source uses (default all).
 
     ``goal_images`` (``stereo`` or ``clip``, with ``clip_pretrained`` an open_clip tag, by default
     the pretrained one the model hub serves, a checkpoint path or None for random weights) adds the
     goal frame's image to the observation; only demo goals have frames to show. ``control_loop``
-    picks what runs the physics substeps (:mod:`gazegoal.envs.control`).
+    picks what runs the physics substeps (:mod:`gazegoal.envs.control`), ``placements`` the region
+    a reset draws objects and arms from (:mod:`gazegoal.envs.placements`; a demo's initial state
+    replaces it).
     """
     check_scheme(goals, horizon)
     if goal_source not in GOAL_SOURCES:
@@ -50,7 +54,8 @@ def make_env(
     if goal_images == "clip":
         # open_clip must be imported before MuJoCo opens an EGL context (it segfaults after)
         from gazegoal.features import ClipFeatures
-    base = TaskEnv(task, image_size=image_size, render_mode=render_mode, control_loop=control_loop)
+    base = TaskEnv(task, image_size=image_size, render_mode=render_mode, control_loop=control_loop,
+                   placements=placements)
     space = GoalSpace.from_spec(base.goal_spec)
     source = None
     if goals == "none" and dataset is not None and goal_source == "demo":
