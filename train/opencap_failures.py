@@ -2,10 +2,11 @@
 
     python train/opencap_failures.py runs/compare-opencap/gaze/OpenCap-gaze-s0-<hash>/eval-demo-<hash>
 
-The episodes are the run's own (same seeds, same held-out demos, same thresholded gripper), but the
-policy sees one observation at a time here instead of a batch from the vector env; float rounding
-that contact amplifies can turn an episode the other way (fixed H=20 seed 1: 11 successes here,
-12 in its metrics.json). Each failure gets the first of these that applies:
+The episodes are the run's own (same seeds, same held-out demos, same thresholded gripper, the
+policy seeing one observation at a time as in an evaluation), except for evaluations made before
+2026-12-22 with ``--workers`` 2, whose policy saw a batch from a vector env; float rounding that
+contact amplifies can turn an episode the other way (fixed H=20 seed 1: 11 successes here, 12 in
+its metrics.json). Each failure gets the first of these that applies:
 
 * ``no hold``: the right hand never held the bottle;
 * ``bottle down``: the bottle fell (tilt past 60 deg) before the cap was released, which is what

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import multiprocessing
 import pickle
+import queue
+import threading
 import traceback
 from contextlib import suppress
 from multiprocessing.connection import wait
@@ -102,14 +104,19 @@ class Rollouts:
         self.env = gym.make(env_id(task), **env_kwargs)
         context = multiprocessing.get_context("forkserver")
         self.shared = context.Array("q", 2)  # the current call's number and its next episode index
-        self.conns, self.processes, self.waiting = [], [], set()
+        self.conns, self.processes, self.outboxes, self.posters, self.waiting = [], [], [], [], set()
         for _ in range(workers - 1):
             conn, theirs = context.Pipe()
             process = context.Process(target=_serve, args=(theirs, self.shared, task, env_kwargs), daemon=True)
             process.start()
             theirs.close()  # theirs alone, so that a worker's death reads as the end of its pipe
+            outbox = queue.SimpleQueue()
+            poster = threading.Thread(target=_post, args=(conn, outbox), daemon=True)
+            poster.start()
             self.conns.append(conn)
             self.processes.append(process)
+            self.outboxes.append(outbox)
+            self.posters.append(poster)
 
     def __call__(self, act: Actor, episodes: int, seed: int = 0, start: int = 0, desc: str = "evaluate") -> list[dict]:
         with self.shared.get_lock():
@@ -120,9 +127,8 @@ class Rollouts:
         # pickled here, not by multiprocessing, whose torch reducers would move the policy's tensors into
         # shared memory (training goes on in them) and refuse a trained policy's cached activations
         message = pickle.dumps((call, act, seed, end))
-        for conn in self.conns:
-            with suppress(OSError):  # a worker that failed to start has sent why: read below
-                conn.send_bytes(message)
+        for outbox in self.outboxes:
+            outbox.put(message)
         results = {}
         bar = tqdm(total=episodes, desc=desc, unit="episode", leave=desc == "evaluate")
         while (episode := _take(self.shared, call, end)) is not None:
@@ -154,12 +160,13 @@ class Rollouts:
                 bar.update(1)
 
     def close(self) -> None:
-        for conn, process in zip(self.conns, self.processes):
+        for conn, process, outbox, poster in zip(self.conns, self.processes, self.outboxes, self.posters):
             if conn in self.waiting:  # still starting, or a call failed: what it would do is wanted by nobody
                 process.terminate()
-            with suppress(OSError):  # between calls a worker waits for the next: None ends it
-                conn.send_bytes(pickle.dumps(None))
+            outbox.put(pickle.dumps(None))  # between calls a worker waits for the next: None ends it
+            outbox.put(None)
             process.join()
+            poster.join()
             conn.close()
         self.env.close()
 
@@ -168,6 +175,14 @@ class Rollouts:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _post(conn, outbox: queue.SimpleQueue) -> None:
+    """Sends a worker what is put in ``outbox``, in order, until None: a call's policy is more than
+    a pipe holds, and the worker reads it only once its env is up, which this process does not wait for."""
+    while (message := outbox.get()) is not None:
+        with suppress(OSError):  # a worker that is gone has said why, or is stopped: read in _receive
+            conn.send_bytes(message)
 
 
 def _take(shared, call: int, end: int) -> int | None:

@@ -1,18 +1,27 @@
-"""Behaviour-cloning speed: training samples/s and evaluation episodes/min.
+"""Behaviour-cloning speed: training samples/s, evaluation and selection episodes/min.
 
-    MUJOCO_GL=egl python tests/bench/bench_bc.py [--samples 20000] [--epochs 3] [--episodes 10 (0: training only)]
+    MUJOCO_GL=egl python tests/bench/bench_bc.py [--samples 20000] [--epochs 3] [--episodes 20 (0: training only)]
+        [--max-steps 300] [--loops stock lean fast] [--checks 3 (0: no selection)] [--select-episodes 10]
+        [--dataset DEMOS.hdf5]
 
 1. gazegoal.training's training step (SB3 ``MultiInputActorCriticPolicy`` with the standardising
    extractor, its action NLL, Adam) against a bare torch loop on the same MLP (256-256 tanh, Gaussian
    with a learned state-independent std) on the same tensors, in this process, with 2 torch
    threads and with 1 (what bc.py uses);
-2. evaluation episodes/min through gazegoal.training's ``evaluate`` (vector env of registered ids,
-   goals none, random-weight policy) with 1 and 2 workers, for each control loop (robosuite's
-   stock loop, the lean and the fast one), in this process, against the stock loop.
+2. evaluation episodes/min through gazegoal.training's ``evaluate`` (independent workers of the
+   registered ids, goals none, random-weight policy), start-up included, with 1 and 2 workers for
+   each control loop (robosuite's stock loop, the lean and the fast one), in this process: 2
+   workers against 1, and each loop against the stock one;
+3. rollout selection episodes/min (``RolloutSelection``: ``--checks`` checks of ``--select-episodes``
+   episodes from the validation placements of ``--dataset``, or of as many OpenCap demos collected
+   first, untimed), start-up included, with 1 and 2 workers: 2 against 1.
 """
 
 import argparse
+import os
+import tempfile
 import time
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -72,8 +81,12 @@ def main():
     parser.add_argument("--samples", type=int, default=20000)
     parser.add_argument("--epochs", type=int, default=3)
     parser.add_argument("--batch-size", type=int, default=256)
-    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--max-steps", type=int, default=300)
+    parser.add_argument("--loops", nargs="+", choices=LOOPS, default=list(LOOPS))
+    parser.add_argument("--checks", type=int, default=3)
+    parser.add_argument("--select-episodes", type=int, default=10)
+    parser.add_argument("--dataset", default="", help="OpenCap demos to select from (default: collected first)")
     args = parser.parse_args()
 
     torch.manual_seed(0)
@@ -89,21 +102,58 @@ def main():
               f"{ours:.0f} samples/s, ratio {ours / bare:.2f}")
     if args.episodes == 0:
         return
+    torch.set_num_threads(1)  # as run() does: the policy of this process's own worker on one thread
 
     probe = gym.make("gazegoal:GazeGoal-OpenCap")
     policy = MultiInputActorCriticPolicy(probe.observation_space, probe.action_space, lambda _: 1e-3,
                                          net_arch=[256, 256])
+    gripper_dims = list(probe.unwrapped.gripper_dims)
     probe.close()
+    act = Actor(policy, ACT, gripper_dims)
 
-    act = Actor(policy, ACT, binary_gripper=False)
-    for workers in (1, 2):
-        rates = {}
-        for loop in LOOPS:
+    rates = {}
+    for loop in args.loops:
+        rates[loop] = {}
+        for workers in (1, 2):
             t0 = time.perf_counter()
             evaluate("OpenCap", {"max_episode_steps": args.max_steps, "control_loop": loop}, act, args.episodes, workers)
-            rates[loop] = args.episodes / (time.perf_counter() - t0) * 60
-        print(f"evaluation ({args.max_steps}-step episodes, {workers} worker(s)): " + ", ".join(
-            f"{loop} {rate:.1f} episodes/min (x{rate / rates['stock']:.2f})" for loop, rate in rates.items()), flush=True)
+            rates[loop][workers] = args.episodes / (time.perf_counter() - t0) * 60
+        one, two = rates[loop][1], rates[loop][2]
+        stock = (f"; against stock x{one / rates['stock'][1]:.2f} and x{two / rates['stock'][2]:.2f}"
+                 if "stock" in rates and loop != "stock" else "")
+        print(f"evaluation, {loop} loop ({args.episodes} episodes of {args.max_steps} steps, start-up included): "
+              f"1 worker {one:.1f} episodes/min, 2 workers {two:.1f} (x{two / one:.2f}){stock}", flush=True)
+
+    if args.checks:
+        selection(policy, gripper_dims, args)
+
+
+def selection(policy, gripper_dims, args):
+    """Rollout selection's episodes/min with 1 and 2 workers, start-up included."""
+    from gazegoal.training import TrainConfig
+    from gazegoal.training.data import demo_names
+    from gazegoal.training.selection import RolloutSelection
+
+    with tempfile.TemporaryDirectory() as folder:
+        dataset = args.dataset
+        if not dataset:
+            from gazegoal.envs.recorder import collect
+
+            dataset = str(Path(folder) / "opencap.hdf5")
+            collect("OpenCap", demos=args.select_episodes, seed=0, out=dataset, workers=min(2, os.cpu_count() or 1))
+        valid = demo_names(Path(dataset))[: args.select_episodes]  # as validation demos: one episode each
+        rates = {}
+        for workers in (1, 2):
+            config = TrainConfig(goals="none", dataset=dataset, select_episodes=len(valid), max_steps=args.max_steps,
+                                 workers=workers)
+            t0 = time.perf_counter()
+            with RolloutSelection(config, valid, ACT, gripper_dims) as select:
+                for _ in range(args.checks):
+                    select(policy)
+            rates[workers] = args.checks * len(valid) / (time.perf_counter() - t0) * 60
+        print(f"selection, {config.control_loop} loop ({args.checks} checks of {len(valid)} episodes of {args.max_steps} steps, "
+              f"start-up included): 1 worker {rates[1]:.1f} episodes/min, 2 workers {rates[2]:.1f} "
+              f"(x{rates[2] / rates[1]:.2f})", flush=True)
 
 
 if __name__ == "__main__":
