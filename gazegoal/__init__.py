@@ -67,7 +67,7 @@ __all__ = [
 
 def env_id(task: str) -> str:
     """``task``'s id for ``gym.make`` with its module named, so it works before ``import gazegoal``
-    too (and in a vector env's worker processes)."""
+    too (and in an evaluation's worker processes)."""
     return f"gazegoal:{ENV_ID.format(task)}"
 
 

@@ -126,7 +126,7 @@ class Rollouts:
         self.waiting = set(self.conns)  # until the call ends: then those still starting, which close() stops
         # pickled here, not by multiprocessing, whose torch reducers would move the policy's tensors into
         # shared memory (training goes on in them) and refuse a trained policy's cached activations
-        message = pickle.dumps((call, act, seed, end))
+        message = pickle.dumps((call, act, seed, end)) if self.outboxes else b""
         for outbox in self.outboxes:
             outbox.put(message)
         results = {}

@@ -4,7 +4,7 @@
 
 In one process, on this machine's cores: a random-weight policy (bc.py's network) rolled out in
 OpenCap without goals, (1) through ``gazegoal.training.rollouts.evaluate`` with 1 and 2 workers
-(the local vector env), (2) through ``gazegoal.training.cluster.evaluate_all`` on a local Ray
+(the local pool), (2) through ``gazegoal.training.cluster.evaluate_all`` on a local Ray
 instance with 1 and then 2 CPUs (chunks of ``--chunk`` episodes, one env each, so two run at once on
 2 CPUs); ratios against the local pool with as many workers. Then the cost of a task: the round
 trip of an empty Ray task, and a chunk's start-up (its env and policy, one 1-step episode).
