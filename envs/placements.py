@@ -76,6 +76,8 @@ class Region:
                 low, high = (turn, high) if np.linalg.norm(task.eef_pos(arm) - start) < target else (low, turn)
             qpos[joints] = home + high * direction  # the upper end: never short of the distance
             task.sim.forward()
+            if np.linalg.norm(task.eef_pos(arm) - start) < target:  # the bisection's bracket did not hold
+                raise RuntimeError(f"placements {self.name}: arm {arm}'s hand moves less than {target} m in 1 rad")
 
 
 REGIONS = (
