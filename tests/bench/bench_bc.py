@@ -151,9 +151,9 @@ def selection(policy, gripper_dims, args):
                 for _ in range(args.checks):
                     select(policy)
             rates[workers] = args.checks * len(valid) / (time.perf_counter() - t0) * 60
-        print(f"selection, {config.control_loop} loop ({args.checks} checks of {len(valid)} episodes of {args.max_steps} steps, "
-              f"start-up included): 1 worker {rates[1]:.1f} episodes/min, 2 workers {rates[2]:.1f} "
-              f"(x{rates[2] / rates[1]:.2f})", flush=True)
+        print(f"selection, {config.control_loop} loop ({args.checks} checks of {len(valid)} episodes of "
+              f"{args.max_steps} steps, start-up included): 1 worker {rates[1]:.1f} episodes/min, 2 workers "
+              f"{rates[2]:.1f} (x{rates[2] / rates[1]:.2f})", flush=True)
 
 
 if __name__ == "__main__":
