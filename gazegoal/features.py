@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import importlib
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +32,15 @@ MODEL = "ViT-B-32"
 DEFAULT_PRETRAINED = "laion2b_s34b_b79k"
 CHECKPOINT_SUFFIXES = (".pt", ".pth", ".bin", ".safetensors", ".ckpt")  # a pretrained name that is a file
 RANDOM_WEIGHTS_SEED = 0
+
+
+def import_before_rendering(clip: bool = False) -> None:
+    """Import torch._dynamo (Adam imports it) and, with ``clip``, open_clip now: either segfaults when
+    first imported after MuJoCo has opened an EGL context in the same process (torch 2.14, Mesa
+    llvmpipe), so a process that renders and then trains or embeds goal images calls this first."""
+    importlib.import_module("torch._dynamo")
+    if clip:
+        importlib.import_module("open_clip")
 
 
 def missing_checkpoint(pretrained: str | None) -> bool:

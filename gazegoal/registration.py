@@ -52,8 +52,9 @@ def make_env(
                          f"goal_source={goal_source!r} and goals={goals!r} (a learned predictor outputs goal "
                          "vectors, not frames)")
     if goal_images == "clip":
-        # open_clip must be imported before MuJoCo opens an EGL context (it segfaults after)
-        from gazegoal.features import ClipFeatures
+        from gazegoal.features import ClipFeatures, import_before_rendering
+
+        import_before_rendering(clip=True)
     base = TaskEnv(task, image_size=image_size, render_mode=render_mode, control_loop=control_loop,
                    placements=placements)
     space = GoalSpace.from_spec(base.goal_spec)

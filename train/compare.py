@@ -51,7 +51,8 @@ from gazegoal.study import COPIED, GROUPS, PERTURBATIONS, SEEDS, SEGMENTER_VARIA
 from gazegoal.wrappers import DemoOrder
 from gazegoal.training import TrainConfig, run
 from gazegoal.training.config import RAY_ADDRESSES, add_fields, arg, build
-from gazegoal.training.cluster import connect, run_all
+from gazegoal.training.cluster import connect
+from gazegoal.training.job import run_all
 from gazegoal.training.data import (demo_names, demo_seeds, ensure_dataset, ensure_images, ensure_segmentation,
                                     ensure_test_dataset, split, write_perturbed_oracle)
 from gazegoal.training.rollouts import eval_env_kwargs

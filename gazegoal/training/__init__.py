@@ -9,7 +9,7 @@ that uses torch).
     actor.py     predictions to actions (action chunks, temporal ensembling)
     rollouts.py  evaluation on independent workers, videos
     selection.py the kept checkpoint chosen by rollouts from the validation demos' placements
-    run.py       run(config): the whole job
+    job.py       run(config): the whole job; run_all(configs): many, as Ray tasks
     cluster.py   runs and evaluation chunks as Ray tasks (the optional ray extra)
 
     from gazegoal.training import TrainConfig, run
@@ -19,7 +19,7 @@ that uses torch).
 from importlib import import_module as _import_module
 
 # imported when first used: a flag, a config or a report needs config.py alone, not torch
-_EXPORTS = {"TrainConfig": "config", "parse_config": "config", "run": "run"}
+_EXPORTS = {"TrainConfig": "config", "parse_config": "config", "run": "job"}
 
 __all__ = ["TrainConfig", "parse_config", "run"]
 

@@ -1,8 +1,8 @@
 """Runs and evaluation chunks as Ray tasks, for studies that outgrow one machine.
 
 A study started here can be finished on a cluster and the other way round: a task runs the very
-code a local call runs (:func:`~gazegoal.training.run.run` for a whole run, :func:`evaluate` for a
-range of evaluation episodes), writes into the same run folders under the same names, and skips
+code a local call runs (:func:`~gazegoal.training.job.run` for a whole run, through
+:func:`~gazegoal.training.job.run_all`; :func:`evaluate` for a range of evaluation episodes), writes into the same run folders under the same names, and skips
 what is already there. A run asks Ray for ``workers`` CPUs (its selection and evaluation workers),
 an evaluation chunk for one (its episodes run in the task's own process); no GPU, since the policy
 is a 256x256 MLP trained on the CPU. Every node needs the package installed and the datasets and
@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import os
 import socket
-from dataclasses import replace
 from pathlib import Path
 
 from tqdm import tqdm
@@ -64,7 +63,7 @@ def _answers(address: str) -> None:
         raise ConnectionError(f"nothing answers at {host}:{port} within {CONNECT_TIMEOUT} s: {exc}") from None
 
 
-def _gather(ray, futures: list, desc: str, unit: str) -> list:
+def gather(ray, futures: list, desc: str, unit: str) -> list:
     """The futures' results in order, with a progress bar as they finish."""
     pending, bar = list(futures), tqdm(total=len(futures), desc=desc, unit=unit)
     while pending:
@@ -75,20 +74,6 @@ def _gather(ray, futures: list, desc: str, unit: str) -> list:
         return ray.get(futures)
     except ray.exceptions.RayTaskError as exc:  # the task's own error, not the remote traceback around it
         raise exc.cause from None
-
-
-def run_all(configs: list[TrainConfig], address: str) -> list[dict | None]:
-    """:func:`~gazegoal.training.run.run` of every configuration, one Ray task each; their metrics."""
-    from .run import run
-
-    ray = connect(address)
-    remote = ray.remote(run)
-    # a worker's working directory is not the driver's: paths travel absolute; a run is one task,
-    # its evaluation is not split again (nested tasks would wait for the CPUs their parents hold)
-    configs = [replace(c, dataset=str(Path(c.dataset).resolve()), test_dataset=str(Path(c.test_dataset).resolve()),
-                       out=str(Path(c.out).resolve()), ray="") for c in configs]
-    futures = [remote.options(num_cpus=config.workers).remote(config) for config in configs]
-    return _gather(ray, futures, "runs", "run")
 
 
 def _evaluate_range(config: TrainConfig, act: Actor, env_kwargs: dict, start: int, episodes: int) -> list[dict]:
@@ -111,4 +96,4 @@ def evaluate_all(config: TrainConfig, act: Actor, env_kwargs: dict, address: str
     starts = range(0, config.eval_episodes, EPISODES_PER_TASK)
     futures = [remote.options(num_cpus=1).remote(
         config, shared, env_kwargs, start, min(EPISODES_PER_TASK, config.eval_episodes - start)) for start in starts]
-    return [episode for chunk in _gather(ray, futures, "evaluate", "chunk") for episode in chunk]
+    return [episode for chunk in gather(ray, futures, "evaluate", "chunk") for episode in chunk]

@@ -13,17 +13,18 @@
 
 from __future__ import annotations
 
-import importlib
 import json
 import time
 from contextlib import nullcontext
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import torch
 
 from gazegoal import env_id
+from gazegoal.features import import_before_rendering
 from gazegoal.files import write_atomic, write_csv, write_json
 from gazegoal.metrics import wilson
 
@@ -36,6 +37,25 @@ from .runs import data_digest, evaluation_folder, machine, run_folder
 from .selection import RolloutSelection, selection_env_kwargs
 
 
+@dataclass(frozen=True)
+class Stages:
+    """What :func:`prepare` made ready for a run: its dataset, segmentation, split, test set and the
+    folders of the run and of this evaluation."""
+
+    path: Path
+    segmentation: dict
+    train: list[str]
+    valid: list[str]
+    data: dict
+    test: dict | None
+    run_dir: Path
+    evaluation: Path
+
+    @property
+    def metrics_file(self) -> Path:
+        return self.evaluation / "metrics.json"
+
+
 def run(config: TrainConfig) -> dict | None:
     """Train (or load) the configuration's policy and evaluate it; returns its evaluation's metrics
     (read back when that evaluation exists), or None with ``eval_episodes=0``."""
@@ -43,19 +63,34 @@ def run(config: TrainConfig) -> dict | None:
         from .cluster import connect
 
         connect(config.ray)
+    seed(config)
+    stages = prepare(config)
+    if stages.metrics_file.exists() and not (config.videos and not list(stages.evaluation.glob("rollout_*.gif"))):
+        return json.loads(stages.metrics_file.read_text())  # evaluated: neither env nor policy is needed
+    act = train_or_load(config, stages)
+    env_kwargs = eval_env_kwargs(config, stages.train, stages.valid)
+    if config.videos and not list(stages.evaluation.glob("rollout_*.gif")):
+        save_videos(stages.evaluation, config, env_kwargs, act)
+    if stages.metrics_file.exists():
+        return json.loads(stages.metrics_file.read_text())
+    if config.eval_episodes == 0:
+        return None
+    return evaluate_run(config, stages, act, env_kwargs)
+
+
+def seed(config: TrainConfig) -> None:
+    """Seed torch and numpy; one torch thread, and the imports that must come before rendering."""
     torch.manual_seed(config.seed)
     # a 256x256 MLP gains little from a second thread, and torch's spinning threads slow ~100x
     # when the evaluation workers or another job hold the cores
     torch.set_num_threads(1)
     np.random.seed(config.seed)
-    if config.goal_images != "none":
-        # before any EGL context (rendering a dataset opens one): importing torch._dynamo, as Adam
-        # does, or open_clip segfaults after (tests/conftest.py)
-        importlib.import_module("torch._dynamo")
-    if config.goal_images == "clip":
-        import open_clip  # noqa: F401
+    if config.goal_images != "none":  # rendering a dataset opens an EGL context
+        import_before_rendering(clip=config.goal_images == "clip")
 
-        from gazegoal.features import ClipFeatures
+
+def prepare(config: TrainConfig) -> Stages:
+    """The dataset stages (collect, segment, images, the test set, the split) and the run's folders."""
     path = ensure_dataset(config)
     segmentation = ensure_segmentation(path)
     if config.goal_images != "none":
@@ -71,54 +106,63 @@ def run(config: TrainConfig) -> dict | None:
     run_dir = run_folder(config, data, segmentation)
     evaluation = evaluation_folder(config, run_dir, test)
     evaluation.mkdir(parents=True, exist_ok=True)
-    metrics_file = evaluation / "metrics.json"
-    if metrics_file.exists() and not (config.videos and not list(evaluation.glob("rollout_*.gif"))):
-        return json.loads(metrics_file.read_text())  # evaluated: neither env nor policy is needed
+    return Stages(path, segmentation, train, valid, data, test, run_dir, evaluation)
 
-    env_kwargs = eval_env_kwargs(config, train, valid)
+
+def train_or_load(config: TrainConfig, stages: Stages) -> Actor:
+    """The run's policy as an actor: loaded where ``policy.zip`` exists, otherwise trained on the
+    relabelled training demos with its checkpoint chosen on the validation demos, then saved."""
     # the spaces, from the training set's demos (a test set is collected only for an evaluation)
-    probe = gym.make(env_id(config.task), **selection_env_kwargs(config, valid))
+    probe = gym.make(env_id(config.task), **selection_env_kwargs(config, stages.valid))
     gripper_dims = list(probe.unwrapped.gripper_dims)
     action_dim = probe.action_space.shape[0]
-    policy_file = run_dir / "policy.zip"
+    policy_file = stages.run_dir / "policy.zip"
     if policy_file.exists():
         policy = load_policy(policy_file)
     else:
-        embed = ClipFeatures(config.clip_pretrained).embed if config.goal_images == "clip" else None
-        scheme = (config.goals, config.horizon, probe.unwrapped.observation_space, probe.get_wrapper_attr("space"),
-                  config.goal_images, embed, config.chunk)
-        x_train, y_train = relabel(path, train, *scheme)
-        x_valid, y_valid = relabel(path, valid, *scheme)
-        policy = make_policy(probe.observation_space, probe.action_space, config.chunk, config.lr, x_train)
-        writer = None
-        if config.tensorboard:
-            from torch.utils.tensorboard import SummaryWriter
-
-            writer = SummaryWriter(run_dir / "tb")
-        rollouts = config.select == "rollouts"
-        with RolloutSelection(config, valid, action_dim, gripper_dims) if rollouts else nullcontext() as select:
-            log, kept = fit(policy, (x_train, y_train), (x_valid, y_valid), epochs=config.epochs,
-                            batch_size=config.batch_size, lr=config.lr, goal_noise=config.goal_noise, seed=config.seed,
-                            writer=writer, select=select, select_every=config.select_every,
-                            lr_schedule=config.lr_schedule, ema=config.ema)
-        if writer:
-            writer.close()
-        write_json(run_dir / "train_log.json", log)
-        write_json(run_dir / "machine.json", machine())
+        policy = train(config, stages, probe, action_dim, gripper_dims)
         write_atomic(policy_file, policy.save)  # last: a run with a policy.zip is a finished one
-        chosen = (f"selection success {log[kept]['select_success']:.0%}, sub-tasks {log[kept]['select_progress']:.2f}, "
-                  if rollouts else "")
-        print(f"train NLL {log[0]['train_nll']:.3f} -> {log[-1]['train_nll']:.3f}, valid NLL {log[-1]['valid_nll']:.3f}; "
-              f"kept epoch {kept} ({chosen}valid NLL {log[kept]['valid_nll']:.3f})")
     probe.close()
+    return Actor(policy, action_dim, gripper_dims, config.binary_gripper)
 
-    act = Actor(policy, action_dim, gripper_dims, config.binary_gripper)
-    if config.videos and not list(evaluation.glob("rollout_*.gif")):
-        save_videos(evaluation, config, env_kwargs, act)
-    if metrics_file.exists():
-        return json.loads(metrics_file.read_text())
-    if config.eval_episodes == 0:
-        return None
+
+def train(config: TrainConfig, stages: Stages, probe: gym.Env, action_dim: int, gripper_dims: list[int]):
+    """Fit a new policy (:func:`.policy.fit`), writing its log and machine beside it."""
+    embed = None
+    if config.goal_images == "clip":
+        from gazegoal.features import ClipFeatures
+
+        embed = ClipFeatures(config.clip_pretrained).embed
+    scheme = (config.goals, config.horizon, probe.unwrapped.observation_space, probe.get_wrapper_attr("space"),
+              config.goal_images, embed, config.chunk)
+    x_train, y_train = relabel(stages.path, stages.train, *scheme)
+    x_valid, y_valid = relabel(stages.path, stages.valid, *scheme)
+    policy = make_policy(probe.observation_space, probe.action_space, config.chunk, config.lr, x_train)
+    writer = None
+    if config.tensorboard:
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(stages.run_dir / "tb")
+    rollouts = config.select == "rollouts"
+    with RolloutSelection(config, stages.valid, action_dim, gripper_dims) if rollouts else nullcontext() as select:
+        log, kept = fit(policy, (x_train, y_train), (x_valid, y_valid), epochs=config.epochs,
+                        batch_size=config.batch_size, lr=config.lr, goal_noise=config.goal_noise, seed=config.seed,
+                        writer=writer, select=select, select_every=config.select_every,
+                        lr_schedule=config.lr_schedule, ema=config.ema)
+    if writer:
+        writer.close()
+    write_json(stages.run_dir / "train_log.json", log)
+    write_json(stages.run_dir / "machine.json", machine())
+    chosen = (f"selection success {log[kept]['select_success']:.0%}, sub-tasks {log[kept]['select_progress']:.2f}, "
+              if rollouts else "")
+    print(f"train NLL {log[0]['train_nll']:.3f} -> {log[-1]['train_nll']:.3f}, valid NLL {log[-1]['valid_nll']:.3f}; "
+          f"kept epoch {kept} ({chosen}valid NLL {log[kept]['valid_nll']:.3f})")
+    return policy
+
+
+def evaluate_run(config: TrainConfig, stages: Stages, act: Actor, env_kwargs: dict) -> dict:
+    """Roll out ``act`` on the evaluation's episodes (locally or in chunks on Ray) and write its
+    ``episodes.csv`` and ``metrics.json``."""
     started = time.time()
     if config.ray:
         from .cluster import evaluate_all
@@ -126,14 +170,14 @@ def run(config: TrainConfig) -> dict | None:
         results = evaluate_all(config, act, env_kwargs, config.ray)
     else:
         results = evaluate(config.task, env_kwargs, act, config.eval_episodes, config.workers, config.seed)
-    write_csv(evaluation / "episodes.csv", results)
+    write_csv(stages.evaluation / "episodes.csv", results)
     successes = sum(r["success"] for r in results)
     low, high = wilson(successes, len(results))
     metrics = {
         "args": asdict(config),
-        "segmentation": segmentation,
-        "data": data,
-        "test": test,  # the test set's fingerprint, when the evaluation ran on it
+        "segmentation": stages.segmentation,
+        "data": stages.data,
+        "test": stages.test,  # the test set's fingerprint, when the evaluation ran on it
         "machine": machine(),
         "episodes": len(results),
         "success_rate": successes / len(results),
@@ -143,8 +187,22 @@ def run(config: TrainConfig) -> dict | None:
         "mean_length": float(np.mean([r["length"] for r in results])),
         "episodes_per_min": len(results) / (time.time() - started) * 60,
     }
-    write_json(metrics_file, metrics)
+    write_json(stages.metrics_file, metrics)
     print(f"{config.goals}: success {successes}/{len(results)} ({metrics['success_rate']:.0%}, "
           f"95% CI {low:.2f}-{high:.2f}), sub-goals reached {metrics['mean_subgoals_reached']:.2f}, "
-          f"sub-tasks done {metrics['mean_subtasks_done']:.2f}; {evaluation}")
+          f"sub-tasks done {metrics['mean_subtasks_done']:.2f}; {stages.evaluation}")
     return metrics
+
+
+def run_all(configs: list[TrainConfig], address: str) -> list[dict | None]:
+    """:func:`run` of every configuration, one Ray task each (:mod:`.cluster`); their metrics."""
+    from .cluster import connect, gather
+
+    ray = connect(address)
+    remote = ray.remote(run)
+    # a worker's working directory is not the driver's: paths travel absolute; a run is one task,
+    # its evaluation is not split again (nested tasks would wait for the CPUs their parents hold)
+    configs = [replace(c, dataset=str(Path(c.dataset).resolve()), test_dataset=str(Path(c.test_dataset).resolve()),
+                       out=str(Path(c.out).resolve()), ray="") for c in configs]
+    futures = [remote.options(num_cpus=config.workers).remote(config) for config in configs]
+    return gather(ray, futures, "runs", "run")
