@@ -212,14 +212,7 @@ def _float_list(text: str) -> tuple[float, ...]:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="gazegoal", description=__doc__)
-    common = argparse.ArgumentParser(add_help=False)  # every command's
-    common.add_argument("--verbose", action="store_true", help="also progress notes and robosuite's warnings")
-    common.add_argument("--debug", action="store_true", help="an error's full traceback instead of its one line")
-    sub = parser.add_subparsers(dest="command", required=True)
-
-    p = sub.add_parser("collect", parents=[common], help="record expert demonstrations with gaze in simulation")
+def _add_collect(p: argparse.ArgumentParser) -> None:
     p.add_argument("--task", default="OpenCap")
     p.add_argument("--demos", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
@@ -237,6 +230,30 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the region scenes are drawn from (gazegoal.envs.placements; default train, the training ranges)")
     p.set_defaults(func=_collect)
 
+
+def _add_view(p: argparse.ArgumentParser, defaults: dict) -> None:
+    p.add_argument("dataset")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--demo", type=int, default=0, help="demo index")
+    group.add_argument("--demos", type=demo_range, metavar="A-B", help="demos A to B, both included")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--out", metavar="FILE.rrd", help="the recording to write (default <dataset name>.rrd)")
+    group.add_argument("--spawn", action="store_true", help="open a Rerun viewer (headless: write --out's default)")
+    p.add_argument("--images", default=IMAGE_SIZE_FLAG, help="size WxH of the frames rendered for a states-only file")
+    p.add_argument("--png", metavar="FILE", help="also a still of the first demo's panels (matplotlib)")
+    p.add_argument("--at", type=int, default=None, help="the still's step (default the first refined boundary)")
+    _add_method_flags(p, defaults)
+    p.set_defaults(func=_view)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="gazegoal", description=__doc__)
+    common = argparse.ArgumentParser(add_help=False)  # every command's
+    common.add_argument("--verbose", action="store_true", help="also progress notes and robosuite's warnings")
+    common.add_argument("--debug", action="store_true", help="an error's full traceback instead of its one line")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    _add_collect(sub.add_parser("collect", parents=[common], help="record expert demonstrations with gaze in simulation"))
     p = sub.add_parser("render", parents=[common], help="add stereo images to a dataset by replaying its states")
     p.add_argument("dataset")
     p.add_argument("--images", default=IMAGE_SIZE_FLAG)
@@ -286,19 +303,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="figures")
     p.set_defaults(func=_plot)
 
-    p = sub.add_parser("view", parents=[common], help="demos as a Rerun recording: gaze, scores, boundaries, sub-goals")
-    p.add_argument("dataset")
-    group = p.add_mutually_exclusive_group()
-    group.add_argument("--demo", type=int, default=0, help="demo index")
-    group.add_argument("--demos", type=demo_range, metavar="A-B", help="demos A to B, both included")
-    group = p.add_mutually_exclusive_group()
-    group.add_argument("--out", metavar="FILE.rrd", help="the recording to write (default <dataset name>.rrd)")
-    group.add_argument("--spawn", action="store_true", help="open a Rerun viewer (headless: write --out's default)")
-    p.add_argument("--images", default=IMAGE_SIZE_FLAG, help="size WxH of the frames rendered for a states-only file")
-    p.add_argument("--png", metavar="FILE", help="also a still of the first demo's panels (matplotlib)")
-    p.add_argument("--at", type=int, default=None, help="the still's step (default the first refined boundary)")
-    _add_method_flags(p, defaults)
-    p.set_defaults(func=_view)
+    _add_view(sub.add_parser("view", parents=[common], help="demos as a Rerun recording: gaze, scores, boundaries, "
+                                                          "sub-goals"), defaults)
     return parser
 
 
