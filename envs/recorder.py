@@ -165,8 +165,8 @@ def _check_resumable(out: Path, meta: dict) -> None:
     except DatasetInUse:
         raise
     except DatasetError as exc:
-        set_aside(out, ".unreadable",
-                  lambda aside: log.warning("%s; moving it to %s, the collection starts afresh", exc, aside))
+        set_aside(out, ".unreadable", lambda aside, reason=exc: log.warning(
+            "%s; moving it to %s, the collection starts afresh", reason, aside))
         return
     with f:
         data = f.get("data")

@@ -7,7 +7,7 @@ differences, with S - 1 degrees of freedom. Each seed's mean already carries its
 so the one interval covers both levels. With one seed the spread between seeds is unknown and the
 interval is the whole range. Its level, 97 %, was chosen by simulation: near the ceiling (success
 0.99) the per-seed differences are skewed and a 95 % t-interval calls a difference at H3's margin
-"supported" up to 3.6 % of the time; at 97 % that rate stays at or below 2.5 % in every simulated
+"supported" about 3.5 % of the time; at 97 % that rate stays at or below 2.5 % in every simulated
 design.
 
 The design is simulated (:class:`Design`, :func:`simulate`) to check that the rule keeps its error
