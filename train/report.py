@@ -177,8 +177,8 @@ def comparisons(rows: list[dict], runs: list[dict], task: str, source: str,
                        "gaze": success_rate(rows, task, "gaze", source, diffs),
                        "x": success_rate(rows, task, against, source, diffs)}
             if h.against == "best fixed":
-                result["tied"] = [{"against": other, **tested(paired(rows, task, source, "gaze", other), h.margin)}
-                                  for other in tied_with_best(runs, task) if paired(rows, task, source, "gaze", other)]
+                result["tied"] = [{"against": other, **tested(tied, h.margin)} for other in tied_with_best(runs, task)
+                                  if (tied := paired(rows, task, source, "gaze", other))]
         out.append(result)
     family = [c for c in out if c["seeds"]]
     for direction in ("above", "below"):
