@@ -32,7 +32,7 @@ from .actor import Actor
 from .config import TrainConfig
 from .data import demo_names, ensure_dataset, ensure_images, ensure_segmentation, ensure_test_dataset, relabel, split
 from .policy import fit, load_policy, make_policy
-from .rollouts import eval_env_kwargs, evaluate, save_videos
+from .rollouts import eval_env_kwargs, evaluate, save_videos, start_worker_server
 from .runs import data_digest, evaluation_folder, machine, run_folder
 from .selection import RolloutSelection, selection_env_kwargs
 
@@ -63,6 +63,8 @@ def run(config: TrainConfig) -> dict | None:
         from .cluster import connect
 
         connect(config.ray)
+    elif config.workers > 1:  # the evaluation's and selection's workers, imported while the data stages run
+        start_worker_server()
     seed(config)
     stages = prepare(config)
     if stages.metrics_file.exists() and not (config.videos and not list(stages.evaluation.glob("rollout_*.gif"))):

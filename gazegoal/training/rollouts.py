@@ -13,6 +13,7 @@ another outcome).
 from __future__ import annotations
 
 import multiprocessing
+import multiprocessing.forkserver
 import pickle
 import queue
 import threading
@@ -29,6 +30,16 @@ from gazegoal.envs.base import CONTROL_FREQ
 
 from .actor import Actor
 from .config import TrainConfig
+
+
+def start_worker_server() -> None:
+    """Start the forkserver that evaluation workers fork from, importing torch, robosuite and this
+    module before any worker asks for it, so that a worker forks with them loaded (its env still
+    builds on its own): a cold worker imports them itself, 5-7 s that one core spends while the
+    other already runs episodes. Call it early (a run does, before its data stages); it returns at
+    once, the imports run beside the caller, and later calls do nothing."""
+    multiprocessing.set_forkserver_preload(["gazegoal", __name__])
+    multiprocessing.forkserver.ensure_running()
 
 
 def episode_seed(seed: int, episode: int) -> int:
@@ -101,6 +112,8 @@ class Rollouts:
     def __init__(self, task: str, env_kwargs: dict, workers: int):
         if workers < 1:
             raise ValueError(f"workers: expected an integer >= 1, got {workers}")
+        if workers > 1:
+            start_worker_server()
         self.env = gym.make(env_id(task), **env_kwargs)
         context = multiprocessing.get_context("forkserver")
         self.shared = context.Array("q", 2)  # the current call's number and its next episode index
