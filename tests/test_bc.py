@@ -1,10 +1,12 @@
 """train/bc.py and the library behind it (gazegoal.training) end to end on a tiny configuration:
 stage skipping, run names, reproducibility, bad flags."""
 
+import csv
 import json
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import h5py
@@ -90,6 +92,9 @@ def test_bc_with_stereo_image_goals(data, test_set, tmp_path):
         (["--ema", "1"], "--ema: expected a number in [0, 1), got 1.0"),
         (["--valid-fraction", "1"], "--valid-fraction: expected a number in (0, 1), got 1.0"),
         (["--control-loop", "quick"], "--control-loop: expected one of lean, fast, stock, got 'quick'"),
+        (["--eval-placements", "train,y-9cm"],
+         "--eval-placements: expected one of train, y-2cm, y-4cm, arms-3cm, arms-6cm (OpenCap), got 'y-9cm'\n"),
+        (["--eval-placements", "train,train"], "--eval-placements: expected each region once, got 'train,train'\n"),
         (["--demos", "0"], "--demos: expected an integer >= 1, got 0"),
         (["--workers", "100"], "--workers: expected 1 to "),
         (["--image-size", "12by4"], "--image-size: bad image size '12by4'"),
@@ -488,3 +493,60 @@ def test_the_library_trains_the_scripts_policy(data, tmp_path):
     assert script.parent.name == library.parent.name
     a, b = load_policy(script).state_dict(), load_policy(library).state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_bc_evaluates_one_policy_in_each_placement_region(data, tmp_path):
+    """--eval-placements train,y-4cm: one training, an evaluation folder per region, each row and
+    metrics naming its region and distance; the training region's folder is the one without the flag."""
+    out = tmp_path / "runs"
+    flags = ["--goals", "fixed", "--horizon", "5", "--goal-source", "learned", "--dataset", str(data), "--epochs", "1",
+             "--select", "nll", "--eval-episodes", "2", "--max-steps", "15", "--workers", "1", "--out", str(out)]
+    result = bc(*flags, "--eval-placements", "train,y-4cm")
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.count("train NLL") == 1 and result.stdout.count("success") == 2
+    (run,) = out.iterdir()
+    folders = sorted(p.name for p in run.glob("eval-*"))
+    assert len(folders) == 2 and folders[1].startswith("eval-learned-y-4cm-") and folders[0].count("-") == 2
+    for folder, (region, distance, unit) in zip(folders, [("train", 0.0, ""), ("y-4cm", 4.0, "cm")]):
+        metrics = json.loads((run / folder / "metrics.json").read_text())
+        assert (metrics["region"], metrics["distance"], metrics["distance_unit"]) == (region, distance, unit)
+        assert metrics["args"]["eval_placements"] == region
+        with open(run / folder / "episodes.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        assert list(rows[0]) == ["episode", "seed", "success", "progress", "subgoals", "length", "region", "distance",
+                                 "distance_unit"], "the new columns after the old"
+        assert [(r["region"], float(r["distance"]), r["distance_unit"]) for r in rows] == [(region, distance, unit)] * 2
+    again = bc(*flags)  # without the flag: the training region's evaluation, already made
+    assert again.returncode == 0 and "train NLL" not in again.stdout and "success" not in again.stdout
+    assert sorted(p.name for p in run.glob("eval-*")) == folders
+
+
+def test_demo_goals_outside_the_training_region_run_on_that_regions_test_set(data, test_set, tmp_path):
+    """Demo goals in y-4cm (whatever --select) run on a test set collected in y-4cm beside the named
+    one, from the test seeds; one that records another region is refused. Learned goals draw their
+    placements in the region."""
+    from gazegoal.dataset import DatasetError
+    from gazegoal.training import TrainConfig
+    from gazegoal.training.config import TEST_SEED
+    from gazegoal.training.data import demo_seeds, ensure_segmentation, ensure_test_dataset
+    from gazegoal.training.rollouts import eval_env_kwargs
+
+    config = TrainConfig(goals="none", goal_source="demo", select="nll", dataset=str(data), test_demos=1,
+                         test_dataset=str(tmp_path / "opencap-test.hdf5"), eval_placements="train,y-4cm", workers=1)
+    train, outside = config.in_regions()
+    assert not train.uses_test_set and outside.uses_test_set, "--select nll: validation demos are the training region's"
+    path = ensure_test_dataset(outside, ensure_segmentation(data))
+    assert path == tmp_path / "opencap-test-y-4cm.hdf5" and not (tmp_path / "opencap-test.hdf5").exists()
+    with h5py.File(path) as f:
+        assert f["data"].attrs["placements"] == "y-4cm"
+    assert list(demo_seeds(path).values()) == [TEST_SEED]
+    assert eval_env_kwargs(outside, [], [])["dataset"] == str(path)
+
+    named = tmp_path / "named"
+    named.mkdir()
+    (named / "test-y-4cm.hdf5").write_bytes(test_set.read_bytes())  # the training region's demos
+    with pytest.raises(DatasetError, match="test-y-4cm.hdf5 holds demos from placements train, expected y-4cm$"):
+        ensure_test_dataset(replace(outside, test_dataset=str(named / "test.hdf5")), {})
+
+    learned = [eval_env_kwargs(replace(at, goal_source="learned"), ["demo_0"], []) for at in (train, outside)]
+    assert [kwargs["placements"] for kwargs in learned] == ["train", "y-4cm"]

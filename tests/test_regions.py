@@ -1,8 +1,11 @@
 """Placement regions (envs/placements.py): the training region is today's placements bit for bit,
 every other region's draws lie beyond the training ranges by its stated distance, a seed gives one
-placement, and a name no task knows is refused in one line. Resets only, no episode is run."""
+placement, and a name no task knows is refused in one line. Resets only, no episode is run; and
+train/compare.py's --eval-placements, parsed (bc.py's evaluation in regions: tests/test_bc.py)."""
 
 import hashlib
+import sys
+from pathlib import Path
 
 import gymnasium as gym
 import h5py
@@ -131,3 +134,15 @@ def test_collect_records_the_region_and_a_resume_in_another_is_refused(tmp_path)
         del f["data"].attrs["placements"]
     with pytest.raises(DatasetError, match="collected with placements=train, not y-2cm"):
         collect("OpenCap", demos=2, seed=2, out=out, resume=True, placements="y-2cm")
+
+
+def test_compare_evaluates_every_run_in_the_regions_but_writes_the_studys_rows_for_train_alone(capsys):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "train"))
+    from compare import parse_args
+
+    _, base = parse_args(["--eval-placements", "train,y-2cm"])
+    assert [at.eval_region for at in base.in_regions()] == ["train", "y-2cm"]
+    with pytest.raises(SystemExit):
+        parse_args(["--eval-placements", "train,y-2cm", "--results", "docs/results"])
+    assert capsys.readouterr().err.endswith(" error: --results: expected --eval-placements train (the "
+                                            "study's rows name no region yet), got 'train,y-2cm'\n")

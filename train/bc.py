@@ -2,6 +2,7 @@
 
     python train/bc.py --goals gaze                      # the whole job on a fresh checkout
     python train/bc.py --goals fixed --horizon 10 --seed 1
+    python train/bc.py --eval-placements train,y-2cm     # one training, evaluated in two placement regions
     python train/bc.py --help                            # every flag, with its default
 
 Stages, each skipped when its output exists and matches its parameters:
@@ -18,15 +19,17 @@ Stages, each skipped when its output exists and matches its parameters:
    rollouts``) or the one with the best validation loss (``--select nll``);
 5. evaluate by rollouts through ``gym.make("GazeGoal-<Task>")`` on initial states the policy never
    saw (for ``--goal-source demo``, with or without goals, the test set's demos, or the
-   validation demos after ``--select nll``; fresh seeds for the learned sources); optionally save GIFs of
-   the first ``--videos`` episodes.
+   validation demos after ``--select nll``; fresh seeds for the learned sources), in each placement
+   region of ``--eval-placements`` (outside the training region: fresh placements drawn there, or
+   that region's own test set); optionally save GIFs of the first ``--videos`` episodes.
 
 A run folder ``OUT/<task>-<goals>-s<seed>-<hash>/`` is one trained policy (``policy.zip``,
 ``train_log.json``), its hash over the flags that shape training and a fingerprint of the demos.
 Each evaluation of it (goal source, slack, episodes, step limit) gets a folder inside,
-``eval-<source>-<hash>/`` with ``metrics.json`` and the GIFs, so evaluating a policy another
-way does not train it again. ``--ray`` evaluates in chunks on Ray (the same episodes; docs/cluster.md).
-The stages are library code: :mod:`gazegoal.training`.
+``eval-<source>-<hash>/`` (``eval-<source>-<region>-<hash>/`` outside the training region) with
+``metrics.json`` and the GIFs, so evaluating a policy another way does not train it again.
+``--ray`` evaluates in chunks on Ray (the same episodes; docs/cluster.md). The stages are library
+code: :mod:`gazegoal.training`.
 """
 
 from __future__ import annotations

@@ -23,6 +23,10 @@ the same policies can be compared under other evaluations::
 
     python train/compare.py --goal-source learned --runs runs/compare-opencap --out runs/compare-opencap-learned
 
+With ``--eval-placements train,y-2cm`` each policy is evaluated in every region named (trained
+once); the results have a row per setting, seed and region (``gaze @ y-2cm`` in the table), and
+``--results`` takes the training region alone until the study's rows name a region.
+
 With ``--ray`` every run is a Ray task (``--ray ADDRESS`` joins a cluster: docs/cluster.md); the
 run folders, names and results are those of a local comparison, which either can resume.
 """
@@ -42,6 +46,7 @@ import numpy as np
 from gazegoal import logs
 from gazegoal.dataset import DatasetError
 from gazegoal.files import write_csv
+from gazegoal.envs.placements import TRAIN
 from gazegoal.envs.recorder import check_local_workers
 from gazegoal.episodes import usable_demos
 from gazegoal.pipeline import segment_dataset
@@ -50,7 +55,7 @@ from gazegoal.segment import SegmenterConfig
 from gazegoal.study import COPIED, GROUPS, PERTURBATIONS, SEEDS, SEGMENTER_VARIANTS, SETTINGS, key, setting_summary, write_run
 from gazegoal.wrappers import DemoOrder
 from gazegoal.training import TrainConfig, run
-from gazegoal.training.config import RAY_ADDRESSES, add_fields, arg, build
+from gazegoal.training.config import RAY_ADDRESSES, add_fields, arg, build, region_test_dataset
 from gazegoal.training.cluster import connect
 from gazegoal.training.job import run_all
 from gazegoal.training.data import (demo_names, demo_seeds, ensure_dataset, ensure_images, ensure_segmentation,
@@ -101,6 +106,9 @@ def parse_args(argv: list[str] | None = None) -> tuple[StudyConfig, TrainConfig]
         parser.error(f"--first-seed: expected an integer >= 0, got {study.first_seed}")
     if base.eval_episodes < 1:
         parser.error(f"--eval-episodes: expected an integer >= 1 (a study compares evaluations), got {base.eval_episodes}")
+    if study.results and base.eval_placements != TRAIN:
+        parser.error(f"--results: expected --eval-placements {TRAIN} (the study's rows name no region yet), got "
+                     f"{base.eval_placements!r}")
     study.out = study.out or f"runs/compare-{base.task.lower()}"
     study.runs = study.runs or study.out
     return study, base
@@ -142,15 +150,17 @@ def main(argv: list[str] | None = None) -> int:
         runs.mkdir(parents=True, exist_ok=True)
         dataset = ensure_dataset(replace(base, seed=0))  # collected once, before any copy is made of it
         segmentation = ensure_segmentation(dataset)
-        # the test set too, when the evaluation runs on one (every setting is evaluated on its demos)
-        test = ensure_test_dataset(replace(base, seed=0), segmentation) if base.uses_test_set else None
+        # each region's test set too, when its evaluation runs on one (every setting is evaluated on its demos)
+        tests = {at.eval_region: ensure_test_dataset(replace(at, seed=0), segmentation)
+                 for at in base.in_regions() if at.uses_test_set}
         for name in chosen:  # each file made whole here: runs that read one at once never write into it
+            copies = {where: Path(region_test_dataset(str(test_of[name]), where)) for where in tests}
             if name in COPIED:
                 segmented_copy(dataset, data_of[name], name, segmentation)
-                if test:
-                    segmented_copy(test, test_of[name], name, segmentation)
+                for where, test in tests.items():
+                    segmented_copy(test, copies[where], name, segmentation)
             ensure_segmentation(data_of[name])
-            for made in (data_of[name], test_of[name]) if test else (data_of[name],):
+            for made in (data_of[name], *copies.values()):
                 if base.goal_images != "none":
                     ensure_images(made, base.image_size)
         if study.ray:
@@ -160,7 +170,8 @@ def main(argv: list[str] | None = None) -> int:
             for name, config in grid:  # each run's rows are written as it finishes: an interruption keeps them
                 results.append(run(config))
                 if study.results:
-                    export_episodes(Path(study.results), name, config, results[-1])
+                    for at, metrics in zip(config.in_regions(), results[-1]):
+                        export_episodes(Path(study.results), name, at, metrics)
     except (DatasetError, FloatingPointError, ValueError) as exc:
         if base.debug:
             raise
@@ -172,22 +183,24 @@ def main(argv: list[str] | None = None) -> int:
     rows = [{"setting": name, "seed": config.seed, "episodes": metrics["episodes"],
              "success_rate": metrics["success_rate"], "ci_low": metrics["success_ci95"][0],
              "ci_high": metrics["success_ci95"][1], "subgoals": metrics["mean_subgoals_reached"],
-             "subtasks_done": metrics["mean_subtasks_done"], "length": metrics["mean_length"]}
-            for (name, config), metrics in zip(grid, results)]
+             "subtasks_done": metrics["mean_subtasks_done"], "length": metrics["mean_length"], "region": at.eval_region}
+            for (name, config), evaluations in zip(grid, results)
+            for at, metrics in zip(config.in_regions(), evaluations)]
     write_results(rows, out, study, base)
     if study.results:
         if study.ray:
-            for (name, config), metrics in zip(grid, results):
-                export_episodes(Path(study.results), name, config, metrics)
+            for (name, config), evaluations in zip(grid, results):
+                for at, metrics in zip(config.in_regions(), evaluations):
+                    export_episodes(Path(study.results), name, at, metrics)
         print(f"the episodes of {len(grid)} runs are in {study.results}/{base.task}/")
     return 0
 
 
 def export_episodes(results: Path, setting: str, config: TrainConfig, metrics: dict) -> Path:
-    """A run's evaluated episodes as the study's rows (:mod:`gazegoal.study`). An episode's initial
-    state is named by its placement's seed: the collection seed of the demo the environment started
-    from with demo goals (of the demos its goal source uses, in its order), the episode's reset seed
-    with learned ones (a fresh placement)."""
+    """A run's evaluated episodes in ``config``'s region as the study's rows (:mod:`gazegoal.study`).
+    An episode's initial state is named by its placement's seed: the collection seed of the demo the
+    environment started from with demo goals (of the demos its goal source uses, in its order), the
+    episode's reset seed with learned ones (a fresh placement)."""
     run_dir = run_folder(config, metrics["data"], metrics["segmentation"])
     with open(evaluation_folder(config, run_dir, metrics.get("test")) / "episodes.csv", newline="") as fh:
         episodes = list(csv.DictReader(fh))
@@ -213,9 +226,10 @@ def export_episodes(results: Path, setting: str, config: TrainConfig, metrics: d
 def write_results(rows: list[dict], out: Path, study: StudyConfig, base: TrainConfig) -> None:
     write_csv(out / "results.csv", rows)
     summary = []
-    for setting in dict.fromkeys(r["setting"] for r in rows):
-        group = [r for r in rows if r["setting"] == setting]
-        summary.append(setting_summary(setting, [int(round(r["success_rate"] * r["episodes"])) for r in group],
+    for setting, where in dict.fromkeys((r["setting"], r["region"]) for r in rows):
+        group = [r for r in rows if (r["setting"], r["region"]) == (setting, where)]
+        label = setting if where == TRAIN else f"{setting} @ {where}"
+        summary.append(setting_summary(label, [int(round(r["success_rate"] * r["episodes"])) for r in group],
                                        [r["episodes"] for r in group],
                                        subgoals=float(np.mean([r["subgoals"] for r in group])),
                                        subtasks_done=float(np.mean([r["subtasks_done"] for r in group]))))

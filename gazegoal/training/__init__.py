@@ -13,7 +13,7 @@ that uses torch).
     cluster.py   runs and evaluation chunks as Ray tasks (the optional ray extra)
 
     from gazegoal.training import TrainConfig, run
-    metrics = run(TrainConfig(goals="gaze", eval_episodes=10))
+    (metrics,) = run(TrainConfig(goals="gaze", eval_episodes=10))  # one per --eval-placements region
 """
 
 from importlib import import_module as _import_module

@@ -20,11 +20,12 @@ from __future__ import annotations
 import argparse
 import importlib
 import math
-from dataclasses import MISSING, dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 
 from gazegoal.constants import DEFAULT_LOOP, LOOPS, VALID_FRACTION, parse_size
-from gazegoal.envs.tasks import TASKS
+from gazegoal.envs.placements import REGIONS, TRAIN, regions
+from gazegoal.envs.tasks import TASKS, task_class
 from gazegoal.features import DEFAULT_PRETRAINED, missing_checkpoint
 from gazegoal.goals import DEFAULT_HORIZON, GOAL_IMAGES, GOAL_SOURCES, SCHEMES, check_scheme, check_source
 from gazegoal.wrappers import DEFAULT_SLACK
@@ -44,6 +45,15 @@ def default_dataset(task: str, demos: int) -> str:
 def default_test_dataset(task: str, demos: int) -> str:
     """Where a task's test demos are collected (from :data:`TEST_SEED`) when no test set is named."""
     return f"data/{task.lower()}-test-{demos}.hdf5"
+
+
+def region_test_dataset(test_dataset: str, region: str) -> str:
+    """Where the test demos of placement region ``region`` are: beside the training region's test set
+    ``test_dataset``, named for the region (``data/opencap-test-50-y-2cm.hdf5``)."""
+    if region == TRAIN:
+        return test_dataset
+    path = Path(test_dataset)
+    return str(path.with_name(f"{path.stem}-{region}{path.suffix}"))
 
 
 def arg(default, help: str, const=None):
@@ -86,8 +96,13 @@ class TrainConfig:
     goal_noise: float = arg(0.5, "std of Gaussian noise added to training goals, in the goals' own stds")
     valid_fraction: float = arg(VALID_FRACTION, "fraction of the dataset's demos held out for validation and demo goals")
     eval_episodes: int = arg(50, "evaluation rollouts (0: train only)")
+    eval_placements: str = arg(TRAIN, "comma-separated placement regions the policy is evaluated in, each into its own "
+                                      "evaluation folder: train (the training ranges) or another of the task's regions "
+                                      f"(gazegoal.envs.placements: {', '.join(r.name for r in REGIONS if r.kind != TRAIN)});"
+                                      " fresh placements from the region for learned goals, demo goals from that region's "
+                                      "test set (--test-dataset's name with -<region>, collected when missing)")
     test_demos: int = arg(50, "demos of the test set that demo goals are evaluated on with --select rollouts (the "
-                              "validation demos chose the checkpoint)")
+                              "validation demos chose the checkpoint) or outside the training region")
     test_dataset: str = arg("", "that test set; default data/<task>-test-<test-demos>.hdf5, collected from seed "
                                 f"{TEST_SEED} when missing")
     max_steps: int = arg(0, "episode step limit; 0: the task's registered limit")
@@ -131,6 +146,14 @@ class TrainConfig:
         for name in ("goal_noise", "action_noise"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{flag(name)}: expected a finite number >= 0, got {getattr(self, name)}")
+        names = self.eval_placements.split(",")
+        # the training region is every task's; naming another imports the task's class (robosuite)
+        known = list(regions(task_class(self.task))) if set(names) != {TRAIN} else [TRAIN]
+        for name in names:
+            if name not in known:
+                raise ValueError(f"--eval-placements: expected one of {', '.join(known)} ({self.task}), got {name!r}")
+        if len(set(names)) < len(names):
+            raise ValueError(f"--eval-placements: expected each region once, got {self.eval_placements!r}")
         if Path(self.test_dataset).resolve() == Path(self.dataset).resolve():
             raise ValueError(f"--test-dataset: expected demos apart from the training set, got --dataset's own "
                              f"{self.dataset!r}")
@@ -158,11 +181,28 @@ class TrainConfig:
                 except ImportError:
                     raise ValueError(f"{flag(name)}: needs the {package} package: pip install -e '.[{extra}]'") from None
 
+    def in_regions(self) -> list[TrainConfig]:
+        """One configuration per region of ``--eval-placements``: what each evaluation runs and is named by."""
+        return [replace(self, eval_placements=name) for name in self.eval_placements.split(",")]
+
+    @property
+    def eval_region(self) -> str:
+        """The region of a configuration that names one (:meth:`in_regions` gives those of one that names several)."""
+        if "," in self.eval_placements:
+            raise ValueError(f"--eval-placements: expected one region here, got {self.eval_placements!r}")
+        return self.eval_placements
+
+    @property
+    def eval_test_dataset(self) -> str:
+        """The test set of the evaluation's region."""
+        return region_test_dataset(self.test_dataset, self.eval_region)
+
     @property
     def uses_test_set(self) -> bool:
-        """Whether the evaluation runs on the test set: demo goals (or none, from demo placements)
-        after selection by rollouts, which has seen the validation demos."""
-        return self.select == "rollouts" and self.goal_source == "demo"
+        """Whether the evaluation runs on its region's test set: demo goals (or none, from demo
+        placements) after selection by rollouts, which has seen the validation demos, or in a region
+        other than the training one, which the validation demos are not from."""
+        return self.goal_source == "demo" and (self.select == "rollouts" or self.eval_region != TRAIN)
 
 
 def parser_for(cls, description: str = "", exclude: tuple[str, ...] = (), **defaults) -> argparse.ArgumentParser:

@@ -14,40 +14,46 @@ import torch
 
 from gazegoal.dataset import (IMAGE_KEYS, DatasetError, action_labels, demo_keys, open_dataset, require_demos,
                               split_demos, write_boundaries)
+from gazegoal.envs.placements import TRAIN
 from gazegoal.episodes import attach_goal_images, load_episodes
 from gazegoal.goals import boundaries_from_subtask, goal_indices, perturb_boundaries
 from gazegoal.operators import preset_mismatch
 from gazegoal.pipeline import segment_dataset
 from gazegoal.segment import Segmentation, SegmenterConfig
 
-from .config import TEST_SEED, TrainConfig, default_dataset, default_test_dataset
+from .config import TEST_SEED, TrainConfig, default_dataset, default_test_dataset, region_test_dataset
 
 log = logging.getLogger(__name__)
 
 
-def _check_recorded(f, path: Path, task: str, flag: str) -> None:
-    """A found dataset (``f``, open, read from ``path``) holds ``task`` demos; a warning when another
-    operator recorded them."""
+def _check_recorded(f, path: Path, task: str, flag: str, placements: str) -> None:
+    """A found dataset (``f``, open, read from ``path``) holds ``task`` demos drawn from the region
+    ``placements``; a warning when another operator recorded them."""
     found = str(f["data"].attrs.get("task", ""))
     if found != task:
         raise DatasetError(f"{flag} {path} holds {found or 'unknown'} demos, not --task {task}")
+    drawn = str(f["data"].attrs.get("placements", TRAIN))  # files from before regions: the training region's
+    if drawn != placements:
+        raise DatasetError(f"{flag} {path} holds demos from placements {drawn}, expected {placements}")
     mismatch = preset_mismatch(f, path)
     if mismatch:
         log.warning(mismatch)
 
 
-def _ensure_collected(config: TrainConfig, path: Path, demos: int, seed: int, flag: str, default: str) -> None:
-    """``path`` holds ``demos`` demos of the run's task: found, collected from ``seed`` when missing,
-    and resumed from its own first seed and image size when it is the run's default file cut short (a
-    killed collection keeps the demos it finished, and the seeds run in order, so the resumed file is
-    the one an uninterrupted collection writes). A dataset a user named is taken as it is."""
+def _ensure_collected(config: TrainConfig, path: Path, demos: int, seed: int, flag: str, default: str,
+                      placements: str) -> None:
+    """``path`` holds ``demos`` demos of the run's task drawn from the region ``placements``: found,
+    collected from ``seed`` when missing, and resumed from its own first seed and image size when it
+    is the run's default file cut short (a killed collection keeps the demos it finished, and the
+    seeds run in order, so the resumed file is the one an uninterrupted collection writes). A
+    dataset a user named is taken as it is."""
     from gazegoal.envs.recorder import collect
 
     own = path.resolve() == Path(default).resolve()
     image_size = None  # states only; images are rendered from them when a run needs them
     if path.exists():
         with open_dataset(path) as f:
-            _check_recorded(f, path, config.task, flag)
+            _check_recorded(f, path, config.task, flag, placements)
             held = len(demo_keys(f))
             if not own or held >= demos:
                 return
@@ -60,14 +66,16 @@ def _ensure_collected(config: TrainConfig, path: Path, demos: int, seed: int, fl
     # the file depends on the seeds alone, never on the workers: as many as there are cores
     collect(config.task, demos=demos, seed=seed, out=path, workers=min(config.workers, os.cpu_count() or 1),
             action_noise=config.action_noise, image_size=tuple(image_size) if image_size else None,
-            resume=path.exists())
+            resume=path.exists(), placements=placements)
 
 
 def ensure_dataset(config: TrainConfig) -> Path:
     """The run's dataset, collected (seed ``config.seed``) when it does not exist or resumed when the
-    default file was cut short."""
+    default file was cut short; its demos are the training region's, which evaluations measure
+    their distance from."""
     path = Path(config.dataset)
-    _ensure_collected(config, path, config.demos, config.seed, "--dataset", default_dataset(config.task, config.demos))
+    _ensure_collected(config, path, config.demos, config.seed, "--dataset", default_dataset(config.task, config.demos),
+                      TRAIN)
     return path
 
 
@@ -116,13 +124,15 @@ def demo_seeds(path: Path) -> dict[str, int]:
 
 
 def ensure_test_dataset(config: TrainConfig, segmentation: dict) -> Path:
-    """The test set demo goals are evaluated on after selection by rollouts: ``--test-demos`` demos
-    collected from seed :data:`~.config.TEST_SEED` when missing (resumed when the default file was
-    cut short), never sharing a seed (a placement) with the training set, and segmented with the
-    training set's segmenter parameters."""
-    path = Path(config.test_dataset)
-    _ensure_collected(config, path, config.test_demos, TEST_SEED, "--test-dataset",
-                      default_test_dataset(config.task, config.test_demos))
+    """The test set of the evaluation's region (:attr:`~.config.TrainConfig.eval_test_dataset`) that
+    demo goals are evaluated on: ``--test-demos`` demos drawn from the region, collected from seed
+    :data:`~.config.TEST_SEED` when missing (resumed when the default file was cut short), never
+    sharing a seed with the training set, and segmented with the training set's segmenter
+    parameters. Outside the training region a shared seed would still be a shared placement in
+    part: a region draws what it does not move as the training region does from the same seed."""
+    path = Path(config.eval_test_dataset)
+    default = region_test_dataset(default_test_dataset(config.task, config.test_demos), config.eval_region)
+    _ensure_collected(config, path, config.test_demos, TEST_SEED, "--test-dataset", default, config.eval_region)
     shared = set(demo_seeds(path).values()) & set(demo_seeds(Path(config.dataset)).values())
     if shared:
         raise DatasetError(f"--test-dataset {path} shares demo seeds with --dataset {config.dataset} (seed "

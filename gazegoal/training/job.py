@@ -6,9 +6,11 @@
 3. train the policy (:mod:`.policy`), keeping the epoch whose rollouts from the validation demos'
    placements succeed most (:mod:`.selection`) or the one with the best validation NLL;
 4. evaluate it by rollouts on unseen initial states (:mod:`.rollouts`, or in chunks on Ray:
-   :mod:`.cluster`): fresh placements for learned goals, for demo goals the test set's demos
-   (collected apart) when rollouts chose the checkpoint; into its evaluation folder: ``metrics.json``
-   and one row per episode in ``episodes.csv``.
+   :mod:`.cluster`) in each placement region of ``--eval-placements``: fresh placements from the
+   region for learned goals, for demo goals the region's test set (collected apart) when rollouts
+   chose the checkpoint or the region is not the training one; into the region's evaluation
+   folder: ``metrics.json`` and one row per episode in ``episodes.csv``, both naming the region and
+   its distance from the training region.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ import numpy as np
 import torch
 
 from gazegoal import env_id
+from gazegoal.envs.placements import region
+from gazegoal.envs.tasks import task_class
 from gazegoal.features import import_before_rendering
 from gazegoal.files import write_atomic, write_csv, write_json
 from gazegoal.metrics import wilson
@@ -39,26 +43,39 @@ from .selection import RolloutSelection, selection_env_kwargs
 
 @dataclass(frozen=True)
 class Stages:
-    """What :func:`prepare` made ready for a run: its dataset, segmentation, split, test set and the
-    folders of the run and of this evaluation."""
+    """What :func:`prepare` made ready for a run: its dataset, segmentation, split and folder."""
 
     path: Path
     segmentation: dict
     train: list[str]
     valid: list[str]
     data: dict
-    test: dict | None
     run_dir: Path
-    evaluation: Path
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """What :func:`prepare_evaluation` made ready for one region's evaluation of a run: its
+    configuration (``--eval-placements`` that region), the fingerprint of the test set it runs on
+    (if it runs on one) and its folder."""
+
+    config: TrainConfig
+    test: str | None
+    folder: Path
 
     @property
     def metrics_file(self) -> Path:
-        return self.evaluation / "metrics.json"
+        return self.folder / "metrics.json"
+
+    @property
+    def videos_missing(self) -> bool:
+        return bool(self.config.videos) and not list(self.folder.glob("rollout_*.gif"))
 
 
-def run(config: TrainConfig) -> dict | None:
-    """Train (or load) the configuration's policy and evaluate it; returns its evaluation's metrics
-    (read back when that evaluation exists), or None with ``eval_episodes=0``."""
+def run(config: TrainConfig) -> list[dict]:
+    """Train (or load) the configuration's policy and evaluate it in each region of
+    ``--eval-placements``; returns each evaluation's metrics in that order (read back where that
+    evaluation exists), none with ``eval_episodes=0``."""
     if config.ray:  # an unreachable cluster is named before anything is trained (and before seeding)
         from .cluster import connect
 
@@ -67,17 +84,12 @@ def run(config: TrainConfig) -> dict | None:
         start_worker_server()
     seed(config)
     stages = prepare(config)
-    if stages.metrics_file.exists() and not (config.videos and not list(stages.evaluation.glob("rollout_*.gif"))):
-        return json.loads(stages.metrics_file.read_text())  # evaluated: neither env nor policy is needed
+    # every region's test set and folder before training: a test set that is refused stops the run untrained
+    evaluations = [prepare_evaluation(at, stages) for at in config.in_regions()]
+    if all(e.metrics_file.exists() and not e.videos_missing for e in evaluations):
+        return [json.loads(e.metrics_file.read_text()) for e in evaluations]  # neither env nor policy is needed
     act = train_or_load(config, stages)
-    env_kwargs = eval_env_kwargs(config, stages.train, stages.valid)
-    if config.videos and not list(stages.evaluation.glob("rollout_*.gif")):
-        save_videos(stages.evaluation, config, env_kwargs, act)
-    if stages.metrics_file.exists():
-        return json.loads(stages.metrics_file.read_text())
-    if config.eval_episodes == 0:
-        return None
-    return evaluate_run(config, stages, act, env_kwargs)
+    return [metrics for e in evaluations if (metrics := evaluate_in_region(e, stages, act)) is not None]
 
 
 def seed(config: TrainConfig) -> None:
@@ -92,23 +104,27 @@ def seed(config: TrainConfig) -> None:
 
 
 def prepare(config: TrainConfig) -> Stages:
-    """The dataset stages (collect, segment, images, the test set, the split) and the run's folders."""
+    """The dataset stages (collect, segment, images, the split) and the run's folder."""
     path = ensure_dataset(config)
     segmentation = ensure_segmentation(path)
     if config.goal_images != "none":
         ensure_images(path, config.image_size)
+    train, valid = split(path, config.valid_fraction)
+    data = data_digest(path, train, valid)
+    return Stages(path, segmentation, train, valid, data, run_folder(config, data, segmentation))
+
+
+def prepare_evaluation(config: TrainConfig, stages: Stages) -> Evaluation:
+    """The test set of the evaluation in ``config``'s one region (when it runs on one) and its folder."""
     test = None
     if config.uses_test_set and config.eval_episodes:
-        test_path = ensure_test_dataset(config, segmentation)
+        test_path = ensure_test_dataset(config, stages.segmentation)
         if config.goal_images != "none":
             ensure_images(test_path, config.image_size)
         test = data_digest(test_path, demo_names(test_path), [])
-    train, valid = split(path, config.valid_fraction)
-    data = data_digest(path, train, valid)
-    run_dir = run_folder(config, data, segmentation)
-    evaluation = evaluation_folder(config, run_dir, test)
-    evaluation.mkdir(parents=True, exist_ok=True)
-    return Stages(path, segmentation, train, valid, data, test, run_dir, evaluation)
+    folder = evaluation_folder(config, stages.run_dir, test)
+    folder.mkdir(parents=True, exist_ok=True)
+    return Evaluation(config, test, folder)
 
 
 def train_or_load(config: TrainConfig, stages: Stages) -> Actor:
@@ -162,9 +178,25 @@ def train(config: TrainConfig, stages: Stages, probe: gym.Env, action_dim: int, 
     return policy
 
 
-def evaluate_run(config: TrainConfig, stages: Stages, act: Actor, env_kwargs: dict) -> dict:
+def evaluate_in_region(evaluation: Evaluation, stages: Stages, act: Actor) -> dict | None:
+    """The videos and metrics of one region's evaluation of ``act``, each made where missing; the
+    metrics (read back where they exist), or None with ``eval_episodes=0``."""
+    config = evaluation.config
+    env_kwargs = eval_env_kwargs(config, stages.train, stages.valid)
+    if evaluation.videos_missing:
+        save_videos(evaluation.folder, config, env_kwargs, act)
+    if evaluation.metrics_file.exists():
+        return json.loads(evaluation.metrics_file.read_text())
+    if config.eval_episodes == 0:
+        return None
+    return evaluate_run(evaluation, stages, act, env_kwargs)
+
+
+def evaluate_run(evaluation: Evaluation, stages: Stages, act: Actor, env_kwargs: dict) -> dict:
     """Roll out ``act`` on the evaluation's episodes (locally or in chunks on Ray) and write its
-    ``episodes.csv`` and ``metrics.json``."""
+    ``episodes.csv`` and ``metrics.json``, each episode and the metrics naming the region and its
+    distance from the training region (0 there)."""
+    config = evaluation.config
     started = time.time()
     if config.ray:
         from .cluster import evaluate_all
@@ -172,14 +204,18 @@ def evaluate_run(config: TrainConfig, stages: Stages, act: Actor, env_kwargs: di
         results = evaluate_all(config, act, env_kwargs, config.ray)
     else:
         results = evaluate(config.task, env_kwargs, act, config.eval_episodes, config.workers, config.seed)
-    write_csv(stages.evaluation / "episodes.csv", results)
+    where = region(task_class(config.task), config.eval_region)
+    # after the columns of evaluations made before regions, which readers of those files know
+    located = {"region": where.name, "distance": where.distance, "distance_unit": where.unit}
+    results = [r | located for r in results]
+    write_csv(evaluation.folder / "episodes.csv", results)
     successes = sum(r["success"] for r in results)
     low, high = wilson(successes, len(results))
     metrics = {
         "args": asdict(config),
         "segmentation": stages.segmentation,
         "data": stages.data,
-        "test": stages.test,  # the test set's fingerprint, when the evaluation ran on it
+        "test": evaluation.test,  # the test set's fingerprint, when the evaluation ran on it
         "machine": machine(),
         "episodes": len(results),
         "success_rate": successes / len(results),
@@ -188,15 +224,16 @@ def evaluate_run(config: TrainConfig, stages: Stages, act: Actor, env_kwargs: di
         "mean_subtasks_done": float(np.mean([r["progress"] for r in results])),
         "mean_length": float(np.mean([r["length"] for r in results])),
         "episodes_per_min": len(results) / (time.time() - started) * 60,
+        **located,
     }
-    write_json(stages.metrics_file, metrics)
+    write_json(evaluation.metrics_file, metrics)
     print(f"{config.goals}: success {successes}/{len(results)} ({metrics['success_rate']:.0%}, "
           f"95% CI {low:.2f}-{high:.2f}), sub-goals reached {metrics['mean_subgoals_reached']:.2f}, "
-          f"sub-tasks done {metrics['mean_subtasks_done']:.2f}; {stages.evaluation}")
+          f"sub-tasks done {metrics['mean_subtasks_done']:.2f}; {evaluation.folder}")
     return metrics
 
 
-def run_all(configs: list[TrainConfig], address: str) -> list[dict | None]:
+def run_all(configs: list[TrainConfig], address: str) -> list[list[dict]]:
     """:func:`run` of every configuration, one Ray task each (:mod:`.cluster`); their metrics."""
     from .cluster import connect, gather
 

@@ -49,7 +49,7 @@ def episode_seed(seed: int, episode: int) -> int:
 
 def rollout_kwargs(config: TrainConfig, **where) -> dict:
     """``gym.make`` keywords of a run's rollouts: its scheme, goal source, slack, physics loop, step
-    limit and image goals, and ``where`` they take their demos from (dataset, demos; or another goal source)."""
+    limit and image goals, and ``where`` they start (dataset, demos, placements; or another goal source)."""
     kwargs = dict(goals=config.goals, goal_source=config.goal_source, horizon=config.horizon, slack=config.goal_slack,
                   control_loop=config.control_loop) | where
     if config.max_steps:
@@ -60,13 +60,16 @@ def rollout_kwargs(config: TrainConfig, **where) -> dict:
 
 
 def eval_env_kwargs(config: TrainConfig, train: list[str], valid: list[str]) -> dict:
-    """``gym.make`` keywords of the evaluation env: goals of held-out demos (the test set's when the
-    validation demos chose the checkpoint, :attr:`TrainConfig.uses_test_set`), or a predictor
-    fitted on the training demos. A sub-goal not reached within its demo segment's length plus
+    """``gym.make`` keywords of the evaluation env in the configuration's region: goals of held-out
+    demos (the region's test set when the validation demos chose the checkpoint or lie in another
+    region, :attr:`TrainConfig.uses_test_set`), or a predictor fitted on the training demos, from
+    fresh placements drawn in the region. A sub-goal not reached within its demo segment's length plus
     ``goal_slack`` steps is passed over (the fixed scheme moves on every H steps)."""
     if config.uses_test_set:
-        return rollout_kwargs(config, dataset=config.test_dataset, demos=None)
-    return rollout_kwargs(config, dataset=config.dataset, demos=valid if config.goal_source == "demo" else train)
+        return rollout_kwargs(config, dataset=config.eval_test_dataset, demos=None)
+    if config.goal_source == "demo":
+        return rollout_kwargs(config, dataset=config.dataset, demos=valid)
+    return rollout_kwargs(config, dataset=config.dataset, demos=train, placements=config.eval_region)
 
 
 def play(env: gym.Env, act: Actor, seed: int, episode: int, frames: list | None = None) -> dict:

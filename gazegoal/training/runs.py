@@ -3,7 +3,8 @@
 ``<out>/<task>-<goals>-s<seed>-<hash>/`` holds ``policy.zip``, ``train_log.json`` and
 ``machine.json``; the hash covers the configuration fields that shape training, a fingerprint of
 the demos and their split, and (for gaze goals) the segmenter's parameters. Each evaluation of the
-policy gets ``eval-<goal source>-<hash>/`` inside, its hash over the fields that change the rollouts
+policy gets ``eval-<goal source>-<hash>/`` inside (``eval-<goal source>-<region>-<hash>/`` in a
+placement region other than the training one), its hash over the fields that change the rollouts
 only, so evaluating a policy another way does not train it again.
 """
 
@@ -19,12 +20,14 @@ import h5py
 import numpy as np
 
 from gazegoal.dataset import open_dataset
+from gazegoal.envs.placements import TRAIN
 from gazegoal.machine import numerics
 
 from .config import TrainConfig
 
 # fields that change the rollouts but not the policy: an evaluation of its own in the run's folder
-EVALUATION = ("goal_source", "goal_slack", "eval_episodes", "max_steps", "binary_gripper", "control_loop")
+EVALUATION = ("goal_source", "goal_slack", "eval_episodes", "max_steps", "binary_gripper", "control_loop",
+              "eval_placements")
 # ... of which these shape the policy too when rollouts choose its checkpoint (--select rollouts)
 SELECTION = ("goal_slack", "max_steps", "binary_gripper", "control_loop")
 # fields of checkpoint selection by rollouts, unused by --select nll
@@ -37,7 +40,8 @@ UNUSED = IRRELEVANT + ("dataset", "demos", "action_noise", "test_demos", "test_d
 # fields added after runs were first named enter a name only away from these values, so a run made
 # before the field existed keeps its name. Each is the value those runs had: "lean" is bit for bit
 # the stock loop they ran with, whatever the default loop becomes.
-ADDED = {"chunk": 1, "goal_noise": 0.0, "control_loop": "lean", "select": "nll", "lr_schedule": "constant", "ema": 0.0}
+ADDED = {"chunk": 1, "goal_noise": 0.0, "control_loop": "lean", "select": "nll", "lr_schedule": "constant", "ema": 0.0,
+         "eval_placements": TRAIN}
 
 
 def _named(config: TrainConfig, names) -> dict:
@@ -86,9 +90,12 @@ def run_folder(config: TrainConfig, data: str, segmentation: dict) -> Path:
 
 
 def evaluation_folder(config: TrainConfig, run: Path, test: str | None = None) -> Path:
-    """``test``: the fingerprint of the test set the evaluation runs on, if it runs on one."""
+    """The folder of ``config``'s evaluation (in its one region) of the policy in ``run``; ``test``:
+    the fingerprint of the test set the evaluation runs on, if it runs on one. A region other than
+    the training one is named in the folder too, so that a reader sees where it evaluated."""
     params = evaluation_params(config) | ({"test": test} if test else {})
-    return run / f"eval-{config.goal_source}-{digest(params)}"
+    where = "" if config.eval_region == TRAIN else f"{config.eval_region}-"
+    return run / f"eval-{config.goal_source}-{where}{digest(params)}"
 
 
 def machine() -> dict:
