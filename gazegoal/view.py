@@ -10,7 +10,12 @@ transitions, as :mod:`gazegoal.metrics` scores them) and blinks. Entities live u
 name; the recording carries a blueprint with one tab per demo. Frames come from the file, or are
 rendered from the stored states of a states-only file (as ``gazegoal render`` does, not written).
 
-Rerun is an optional extra (``pip install -e ".[view]"``); only :func:`view` imports it.
+Evaluation episodes too (``train/bc.py --rerun N``, :func:`write_rollout`): per step the policy's
+current sub-goal (its index and vector, beside the achieved goal), the sub-tasks done in the physics
+and the sub-goals reached, the sub-goal switches and the outcome as events.
+
+Rerun is an optional extra (``pip install -e ".[view]"``); only :func:`view` and
+:func:`write_rollout` import it.
 """
 
 from __future__ import annotations
@@ -221,10 +226,31 @@ def has_display() -> bool:
     return sys.platform in ("darwin", "win32") or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
-def entity(v: DemoView, *parts: str) -> str:
+def entity(v: DemoView | RolloutView, *parts: str) -> str:
     import rerun as rr
 
     return "/".join([rr.escape_entity_path_part(v.name), *parts])
+
+
+def timeline(steps: np.ndarray, rate: float) -> list:
+    """The ``step`` and ``time`` columns of samples at ``steps``."""
+    import rerun as rr
+
+    return [rr.TimeColumn(TIMELINES[0], sequence=steps), rr.TimeColumn(TIMELINES[1], duration=steps / rate)]
+
+
+def log_series(rec, path: str, times: list, values, labels, colors=None) -> None:
+    import rerun as rr
+
+    rec.log(path, rr.SeriesLines(names=labels, colors=colors), static=True)
+    rec.send_columns(path, indexes=times, columns=rr.Scalars.columns(scalars=values))
+
+
+def log_events(rec, path: str, at, texts: list[str], rate: float, level: str = "INFO") -> None:
+    import rerun as rr
+
+    at = np.asarray(at, dtype=np.int64)
+    rec.send_columns(path, indexes=timeline(at, rate), columns=rr.TextLog.columns(text=texts, level=[level] * len(at)))
 
 
 def record(rec, v: DemoView) -> None:
@@ -232,21 +258,17 @@ def record(rec, v: DemoView) -> None:
     import rerun as rr
 
     steps = np.arange(len(v))
-    timeline = [rr.TimeColumn(TIMELINES[0], sequence=steps), rr.TimeColumn(TIMELINES[1], duration=steps / v.rate)]
+    times = timeline(steps, v.rate)
 
     def series(name, values, labels, colors=None):
-        rec.log(entity(v, name), rr.SeriesLines(names=labels, colors=colors), static=True)
-        rec.send_columns(entity(v, name), indexes=timeline, columns=rr.Scalars.columns(scalars=values))
+        log_series(rec, entity(v, name), times, values, labels, colors)
 
     def events(name, at, texts, level="INFO"):
-        at = np.asarray(at, dtype=np.int64)
-        rec.send_columns(entity(v, "events", name),
-                         indexes=[rr.TimeColumn(TIMELINES[0], sequence=at), rr.TimeColumn(TIMELINES[1], duration=at / v.rate)],
-                         columns=rr.TextLog.columns(text=texts, level=[level] * len(at)))
+        log_events(rec, entity(v, "events", name), at, texts, v.rate, level)
 
     def points(name, gaze, color, label):
         valid = np.isfinite(gaze).all(axis=1)
-        rec.send_columns(entity(v, name), indexes=timeline,
+        rec.send_columns(entity(v, name), indexes=times,
                          columns=rr.Points2D.columns(positions=gaze[valid], colors=[color] * int(valid.sum()),
                                                      labels=[label] * int(valid.sum()), radii=[3.0] * int(valid.sum()))
                          .partition(valid.astype(np.int64)))
@@ -310,3 +332,105 @@ def blueprint(views: list[DemoView]):
                             row_shares=[1, 2], name=v.name)
 
     return rrb.Blueprint(rrb.Tabs(*(tab(v) for v in views)), collapse_panels=True)
+
+
+# ------------------------------------------------------------------------------------- rollouts
+@dataclass
+class RolloutView:
+    """What the viewer shows of one evaluation episode: per sample, the reset and then each control
+    step, what the env returned (an episode of L steps has L + 1 samples, as its GIF has frames)."""
+
+    name: str
+    rate: float
+    goal_names: list[str]  # one per dimension of the goal vector
+    subgoal: np.ndarray  # (L + 1,) the current sub-goal's index: those reached or passed over (info["subtask"])
+    desired: np.ndarray  # (L + 1, G) the current sub-goal, which the policy acts on next
+    achieved: np.ndarray  # (L + 1, G)
+    progress: np.ndarray  # (L + 1,) sub-tasks done in the physics
+    reached: np.ndarray  # (L + 1,) sub-goals reached
+    success: bool
+    cause: str  # why a failure ended (the step limit, or the simulation giving up); "" for a success
+
+    def __len__(self) -> int:
+        return len(self.subgoal) - 1
+
+    @classmethod
+    def from_steps(cls, name: str, rate: float, goal_names: list[str], steps: list[tuple[dict, dict]]) -> RolloutView:
+        """From the ``(obs, info)`` of the reset and of every step, as ``training.rollouts.play`` gives them."""
+        if len(steps) < 2:
+            raise ValueError(f"{name}: expected the reset and at least one step, got {len(steps)} samples")
+        obs, info = zip(*steps)
+        last = info[-1]
+        if last["success"]:
+            cause = ""
+        elif last.get("unstable"):
+            cause = f"the simulation gave up: {last.get('error', 'unstable')}"
+        else:
+            cause = "the step limit"
+        return cls(name=name, rate=rate, goal_names=goal_names,
+                   subgoal=np.array([i["subtask"] for i in info]), desired=np.stack([o["desired_goal"] for o in obs]),
+                   achieved=np.stack([o["achieved_goal"] for o in obs]),
+                   progress=np.array([i["progress"] for i in info]),
+                   reached=np.array([i["subgoals_reached"] for i in info]), success=bool(last["success"]), cause=cause)
+
+    @property
+    def switches(self) -> np.ndarray:
+        """The samples where the current sub-goal changed."""
+        return np.flatnonzero(np.diff(self.subgoal)) + 1
+
+    @property
+    def outcome(self) -> str:
+        done, reached = int(self.progress[-1]), int(self.reached[-1])
+        cause = f" ({self.cause})" if self.cause else ""
+        return (f"{'success' if self.success else 'failure'} after {len(self)} steps{cause}: "
+                f"{done} sub-task{'s' * (done != 1)} done, {reached} sub-goal{'s' * (reached != 1)} reached")
+
+
+def goal_names(keys, sizes) -> list[str]:
+    """A goal vector's dimensions, named by observation key (``cap_pos[2]``)."""
+    return [f"{key}[{i}]" for key, size in zip(keys, sizes) for i in range(size)]
+
+
+def write_rollout(out, v: RolloutView, title: str) -> None:
+    """One episode's recording to ``out``, named ``title`` in the viewer."""
+    try:
+        import rerun as rr
+    except ImportError:
+        raise ValueError(MISSING_EXTRA) from None
+    with rr.RecordingStream("gazegoal") as rec:
+        rec.set_log_time_enabled(False)
+        rec.save(out, default_blueprint=rollout_blueprint(v))
+        rec.send_recording_name(title)
+        record_rollout(rec, v)
+
+
+def record_rollout(rec, v: RolloutView) -> None:
+    """Log one episode into a recording stream."""
+    times = timeline(np.arange(len(v) + 1), v.rate)
+
+    def series(name, values, labels, colors=None):
+        log_series(rec, entity(v, name), times, np.asarray(values, dtype=np.float64), labels, colors)
+
+    series("subgoal/index", v.subgoal, "sub-goal index", [(31, 119, 180)])
+    series("subgoal/vector", v.desired, v.goal_names)
+    series("achieved", v.achieved, [f"{n} achieved" for n in v.goal_names])
+    series("progress/subtasks_done", v.progress, "sub-tasks done", [(44, 160, 44)])
+    series("progress/subgoals_reached", v.reached, "sub-goals reached", [(255, 127, 14)])
+    at = v.switches
+    how = np.where(v.reached[at] > v.reached[at - 1], "reached", "passed over")
+    log_events(rec, entity(v, "events", "subgoal_switch"), at,
+               [f"sub-goal {v.subgoal[t - 1]} {h}: on to {v.subgoal[t]}" for t, h in zip(at, how)], v.rate)
+    log_events(rec, entity(v, "events", "outcome"), [len(v)], [v.outcome], v.rate,
+               level="INFO" if v.success else "WARN")
+
+
+def rollout_blueprint(v: RolloutView):
+    """The sub-goal index with the progress, the sub-goal and achieved vectors, the events beside them."""
+    import rerun.blueprint as rrb
+
+    plots = [rrb.TimeSeriesView(origin=entity(v), contents=["$origin/subgoal/index", "$origin/progress/**"],
+                                name="sub-goal and progress"),
+             rrb.TimeSeriesView(origin=entity(v, "subgoal", "vector"), name="sub-goal"),
+             rrb.TimeSeriesView(origin=entity(v, "achieved"), name="achieved goal")]
+    return rrb.Blueprint(rrb.Horizontal(rrb.Vertical(*plots), rrb.TextLogView(origin=entity(v, "events"), name="events"),
+                                        column_shares=[3, 1]), collapse_panels=True)

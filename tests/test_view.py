@@ -1,6 +1,8 @@
 """``gazegoal view``: a recording read back with Rerun's own reader holds every panel of the demos,
-counted against the dataset (frames per camera, events per demo, score samples, timelines)."""
+counted against the dataset (frames per camera, events per demo, score samples, timelines); those
+of ``train/bc.py --rerun`` hold an evaluation episode, counted against its row of episodes.csv."""
 
+import csv
 import importlib.util
 import io
 import sys
@@ -14,6 +16,7 @@ from conftest import THETA_POS_TWO_DEMOS
 
 from gazegoal.cli import main
 from gazegoal.dataset import IMAGE_KEYS, load_demos
+from gazegoal.envs.base import CONTROL_FREQ
 from gazegoal.metrics import ground_truth
 from gazegoal.segment import GazeSegmenter, SegmenterConfig
 from gazegoal.view import PAPER_RATE, load_views
@@ -183,3 +186,62 @@ def test_errors_in_one_line(dataset, tmp_path, monkeypatch, capsys):
     assert capsys.readouterr().err == ('gazegoal view: error: needs rerun-sdk, which the view extra installs: '
                                        'pip install -e ".[view]"\n')
     assert not (tmp_path / "x.rrd").exists()
+
+
+@needs_rerun
+def test_bc_records_its_first_evaluation_episodes(dataset, tmp_path):
+    """--rerun N: an .rrd per episode whose samples (the reset, then each step) match the episode's row
+    in episodes.csv; a fixed horizon of 5 moves the sub-goal on at least every 5 steps, each move an
+    event. A larger --rerun later adds the missing episodes alone, with nothing trained or evaluated again."""
+    from gazegoal.training import TrainConfig, run
+    from gazegoal.training.runs import evaluation_folder
+
+    path, _ = dataset
+    data = tmp_path / "opencap.hdf5"
+    data.write_bytes(path.read_bytes())
+    config = TrainConfig(goals="fixed", horizon=5, dataset=str(data), epochs=1, select="nll", eval_episodes=1,
+                         max_steps=15, workers=1, rerun=1, out=str(tmp_path / "runs"))
+    (metrics,) = run(config)
+    (folder,) = (tmp_path / "runs").glob("*/eval-*")
+    assert folder == evaluation_folder(replace(config, rerun=0), folder.parent)  # --rerun names no evaluation
+    with open(folder / "episodes.csv") as f:
+        (episode,) = csv.DictReader(f)
+    length = int(episode["length"])
+    outcome = "success" if episode["success"] == "True" else "failure"
+    (recording,) = folder.glob("*.rrd")
+    assert recording.name == f"rollout_0_{outcome}.rrd"
+    e = {name.removeprefix("/rollout_0/"): columns for name, columns in read(recording).items()}
+    assert set(e) == {"subgoal/index", "subgoal/vector", "achieved", "progress/subtasks_done",
+                      "progress/subgoals_reached", "events/subgoal_switch", "events/outcome"}
+    for name in ("subgoal/index", "subgoal/vector", "achieved", "progress/subtasks_done", "progress/subgoals_reached"):
+        assert e[name]["step"] == list(range(length + 1)), name
+        np.testing.assert_allclose([t.total_seconds() for t in e[name]["time"]], np.arange(length + 1) / CONTROL_FREQ)
+    vector = np.stack(e["subgoal/vector"]["Scalars:scalars"])
+    # OpenCap's goal: both hands' positions and two finger joints each, the bottle's and the cap's positions
+    assert vector.shape == (length + 1, 16) and np.isfinite(vector).all()
+    index = np.concatenate(e["subgoal/index"]["Scalars:scalars"])
+    switches = np.flatnonzero(np.diff(index)) + 1
+    assert e["events/subgoal_switch"]["step"] == switches.tolist()
+    assert len(switches) >= length // 5
+    assert np.concatenate(e["progress/subtasks_done"]["Scalars:scalars"])[-1] == int(episode["progress"])
+    assert np.concatenate(e["progress/subgoals_reached"]["Scalars:scalars"])[-1] == int(episode["subgoals"])
+    (text,) = e["events/outcome"]["TextLog:text"]
+    assert e["events/outcome"]["step"] == [length]
+    assert text[0].startswith(f"{outcome} after {length} steps")
+    assert f": {episode['progress']} sub-task" in text[0] and f"{episode['subgoals']} sub-goal" in text[0]
+
+    first = recording.stat().st_mtime_ns
+    assert run(replace(config, rerun=2)) == [metrics]
+    assert sorted(p.name.split("_")[1] for p in folder.glob("*.rrd")) == ["0", "1"]
+    assert recording.stat().st_mtime_ns == first
+
+
+def test_rerun_flag_errors(monkeypatch):
+    from gazegoal.training import TrainConfig
+
+    with pytest.raises(ValueError, match=r"^--rerun: expected an integer >= 0, got -1$"):
+        TrainConfig(rerun=-1)
+    monkeypatch.setitem(sys.modules, "rerun", None)  # the view extra not installed
+    with pytest.raises(ValueError) as error:
+        TrainConfig(rerun=1)
+    assert str(error.value) == '--rerun: needs rerun-sdk, which the view extra installs: pip install -e ".[view]"'

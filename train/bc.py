@@ -21,13 +21,15 @@ Stages, each skipped when its output exists and matches its parameters:
    saw (for ``--goal-source demo``, with or without goals, the test set's demos, or the
    validation demos after ``--select nll``; fresh seeds for the learned sources), in each placement
    region of ``--eval-placements`` (outside the training region: fresh placements drawn there, or
-   that region's own test set); optionally save GIFs of the first ``--videos`` episodes.
+   that region's own test set); optionally save GIFs of the first ``--videos`` episodes and Rerun
+   recordings of the first ``--rerun`` (sub-goal, its switches, progress, outcome).
 
 A run folder ``OUT/<task>-<goals>-s<seed>-<hash>/`` is one trained policy (``policy.zip``,
 ``train_log.json``), its hash over the flags that shape training and a fingerprint of the demos.
 Each evaluation of it (goal source, slack, episodes, step limit) gets a folder inside,
 ``eval-<source>-<hash>/`` (``eval-<source>-<region>-<hash>/`` outside the training region) with
-``metrics.json`` and the GIFs, so evaluating a policy another way does not train it again.
+``metrics.json``, the GIFs and the recordings, so evaluating a policy another way does not train
+it again.
 ``--ray`` evaluates in chunks on Ray (the same episodes; docs/cluster.md). The stages are library
 code: :mod:`gazegoal.training`.
 """

@@ -7,7 +7,7 @@ that uses torch).
     data.py      the dataset stages (collect, segment, render, split) and demos to tensors
     policy.py    the policy (an SB3 MLP over standardised inputs) and its training loop
     actor.py     predictions to actions (action chunks, temporal ensembling)
-    rollouts.py  evaluation on independent workers, videos
+    rollouts.py  evaluation on independent workers, videos, Rerun recordings
     selection.py the kept checkpoint chosen by rollouts from the validation demos' placements
     job.py       run(config): the whole job; run_all(configs): many, as Ray tasks
     cluster.py   runs and evaluation chunks as Ray tasks (the optional ray extra)

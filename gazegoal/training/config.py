@@ -114,6 +114,8 @@ class TrainConfig:
     clip_pretrained: str = arg(DEFAULT_PRETRAINED, "open_clip tag or checkpoint for --goal-images clip")
     image_size: str = arg("96x54", "WxH rendered when --goal-images needs frames and the dataset has none")
     videos: int = arg(0, "GIFs of the first N evaluation episodes (head camera)")
+    rerun: int = arg(0, "Rerun recordings (.rrd) of the first N evaluation episodes: the current sub-goal, its "
+                        "switches, progress and outcome per step (needs the view extra)")
     tensorboard: bool = arg(False, "log the losses to <run>/tb (needs the tensorboard package)")
     out: str = arg("runs", "folder of the run folders")
     ray: str = arg("", "evaluate in chunks on Ray: --ray (a local instance) or --ray ADDRESS (a cluster: "
@@ -140,7 +142,7 @@ class TrainConfig:
         for name in ("epochs", "batch_size", "workers", "chunk", "demos", "select_every", "select_episodes", "test_demos"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{flag(name)}: expected an integer >= 1, got {getattr(self, name)}")
-        for name in ("eval_episodes", "goal_slack", "max_steps", "videos", "seed"):
+        for name in ("eval_episodes", "goal_slack", "max_steps", "videos", "rerun", "seed"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{flag(name)}: expected an integer >= 0, got {getattr(self, name)}")
         for name in ("goal_noise", "action_noise"):
@@ -180,6 +182,13 @@ class TrainConfig:
                     importlib.import_module(package)
                 except ImportError:
                     raise ValueError(f"{flag(name)}: needs the {package} package: pip install -e '.[{extra}]'") from None
+        if self.rerun:  # named before training, not once the policy is trained
+            try:
+                importlib.import_module("rerun")
+            except ImportError:
+                from gazegoal.view import MISSING_EXTRA
+
+                raise ValueError(f"--rerun: {MISSING_EXTRA}") from None
 
     def in_regions(self) -> list[TrainConfig]:
         """One configuration per region of ``--eval-placements``: what each evaluation runs and is named by."""

@@ -36,7 +36,7 @@ from .actor import Actor
 from .config import TrainConfig
 from .data import demo_names, ensure_dataset, ensure_images, ensure_segmentation, ensure_test_dataset, relabel, split
 from .policy import fit, load_policy, make_policy
-from .rollouts import eval_env_kwargs, evaluate, save_videos, start_worker_server
+from .rollouts import eval_env_kwargs, evaluate, save_recordings, save_videos, start_worker_server
 from .runs import data_digest, evaluation_folder, machine, run_folder
 from .selection import RolloutSelection, selection_env_kwargs
 
@@ -71,6 +71,11 @@ class Evaluation:
     def videos_missing(self) -> bool:
         return bool(self.config.videos) and not list(self.folder.glob("rollout_*.gif"))
 
+    @property
+    def recordings_missing(self) -> list[int]:
+        """The first ``--rerun`` episodes without a recording (a larger ``--rerun`` adds the others)."""
+        return [i for i in range(self.config.rerun) if not list(self.folder.glob(f"rollout_{i}_*.rrd"))]
+
 
 def run(config: TrainConfig) -> list[dict]:
     """Train (or load) the configuration's policy and evaluate it in each region of
@@ -86,7 +91,7 @@ def run(config: TrainConfig) -> list[dict]:
     stages = prepare(config)
     # every region's test set and folder before training: a test set that is refused stops the run untrained
     evaluations = [prepare_evaluation(at, stages) for at in config.in_regions()]
-    if all(e.metrics_file.exists() and not e.videos_missing for e in evaluations):
+    if all(e.metrics_file.exists() and not e.videos_missing and not e.recordings_missing for e in evaluations):
         return [json.loads(e.metrics_file.read_text()) for e in evaluations]  # neither env nor policy is needed
     act = train_or_load(config, stages)
     return [metrics for e in evaluations if (metrics := evaluate_in_region(e, stages, act)) is not None]
@@ -179,12 +184,14 @@ def train(config: TrainConfig, stages: Stages, probe: gym.Env, action_dim: int, 
 
 
 def evaluate_in_region(evaluation: Evaluation, stages: Stages, act: Actor) -> dict | None:
-    """The videos and metrics of one region's evaluation of ``act``, each made where missing; the
-    metrics (read back where they exist), or None with ``eval_episodes=0``."""
+    """The videos, recordings and metrics of one region's evaluation of ``act``, each made where
+    missing; the metrics (read back where they exist), or None with ``eval_episodes=0``."""
     config = evaluation.config
     env_kwargs = eval_env_kwargs(config, stages.train, stages.valid)
     if evaluation.videos_missing:
         save_videos(evaluation.folder, config, env_kwargs, act)
+    if missing := evaluation.recordings_missing:
+        save_recordings(evaluation.folder, config, env_kwargs, act, missing)
     if evaluation.metrics_file.exists():
         return json.loads(evaluation.metrics_file.read_text())
     if config.eval_episodes == 0:

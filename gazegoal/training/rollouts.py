@@ -1,6 +1,6 @@
 """Evaluating a cloned policy by rollouts through ``gym.make("GazeGoal-<Task>")`` on initial states
 it never saw: held-out demos for ``goal_source="demo"`` (with or without goals), fresh seeds for
-the learned sources, one reset seed per episode; GIFs of the first episodes.
+the learned sources, one reset seed per episode; GIFs and Rerun recordings of the first episodes.
 
 Episodes run on independent workers (:class:`Rollouts`): each runs whole episodes in its own env
 with its own copy of the policy, one observation at a time, and takes the next episode index as
@@ -72,19 +72,25 @@ def eval_env_kwargs(config: TrainConfig, train: list[str], valid: list[str]) -> 
     return rollout_kwargs(config, dataset=config.dataset, demos=train, placements=config.eval_region)
 
 
-def play(env: gym.Env, act: Actor, seed: int, episode: int, frames: list | None = None) -> dict:
+def play(env: gym.Env, act: Actor, seed: int, episode: int, frames: list | None = None,
+         steps: list | None = None) -> dict:
     """Episode ``episode`` of ``act`` in ``env``, the policy seeing one observation at a time: its
     index, reset seed, success, sub-tasks done in the physics (``progress``), sub-goals reached and
-    length; the rendered frames appended to ``frames`` when given."""
-    obs, _ = env.reset(seed=episode_seed(seed, episode))
+    length; the rendered frames appended to ``frames`` and the ``(obs, info)`` of the reset and of
+    every step to ``steps``, when given."""
+    obs, info = env.reset(seed=episode_seed(seed, episode))
     act.reset()
     if frames is not None:
         frames.append(env.render())
+    if steps is not None:
+        steps.append((obs, info))
     length, done = 0, False
     while not done:
         obs, _, terminated, truncated, info = env.step(act({k: v[None] for k, v in obs.items()})[0])
         if frames is not None:
             frames.append(env.render())
+        if steps is not None:
+            steps.append((obs, info))
         length, done = length + 1, terminated or truncated
     return {"episode": episode, "seed": episode_seed(seed, episode), "success": bool(info["success"]),
             "progress": int(info["progress"]), "subgoals": int(info["subgoals_reached"]), "length": length}
@@ -243,4 +249,22 @@ def save_videos(folder: Path, config: TrainConfig, env_kwargs: dict, act: Actor)
         Image.fromarray(frames[0]).save(folder / f"rollout_{i}_{outcome}.gif", save_all=True, loop=0,
                                         duration=1000 // CONTROL_FREQ,
                                         append_images=[Image.fromarray(f) for f in frames[1:]])
+    env.close()
+
+
+def save_recordings(folder: Path, config: TrainConfig, env_kwargs: dict, act: Actor, episodes: list[int]) -> None:
+    """Rerun recordings (:func:`gazegoal.view.write_rollout`) of evaluation episodes ``episodes``,
+    named as their GIFs (``rollout_<i>_<outcome>.rrd``)."""
+    from gazegoal.view import RolloutView, goal_names, write_rollout
+
+    env = gym.make(env_id(config.task), **env_kwargs)
+    inner = env.unwrapped.observation_space  # the task's own keys, which the goal vector concatenates
+    keys = env.get_wrapper_attr("space").keys
+    names = goal_names(keys, [inner[k].shape[-1] for k in keys])
+    for i in tqdm(episodes, desc="recordings", unit="episode"):
+        steps = []
+        play(env, act, config.seed, i, steps=steps)
+        view = RolloutView.from_steps(f"rollout_{i}", CONTROL_FREQ, names, steps)
+        write_rollout(folder / f"rollout_{i}_{'success' if view.success else 'failure'}.rrd", view,
+                      f"{folder.parent.name}/{folder.name}: episode {i}")
     env.close()

@@ -33,7 +33,7 @@ SELECTION = ("goal_slack", "max_steps", "binary_gripper", "control_loop")
 # fields of checkpoint selection by rollouts, unused by --select nll
 SELECTION_BUDGET = ("select_every", "select_episodes")
 # fields that change neither the policy nor its rollouts
-IRRELEVANT = ("workers", "videos", "tensorboard", "out", "ray", "verbose", "debug")
+IRRELEVANT = ("workers", "videos", "rerun", "tensorboard", "out", "ray", "verbose", "debug")
 # those, and fields that change the policy only through the demos (which the data fingerprint covers),
 # and the test set (whose fingerprint names the evaluations on it)
 UNUSED = IRRELEVANT + ("dataset", "demos", "action_noise", "test_demos", "test_dataset")
