@@ -11,13 +11,15 @@
 2. evaluation episodes/min through gazegoal.training's ``evaluate`` (independent workers of the
    registered ids, goals none, random-weight policy), start-up included, with 1 and 2 workers for
    each control loop (robosuite's stock loop, the lean and the fast one), in this process: 2
-   workers against 1, and each loop against the stock one;
+   workers against 1, and each loop against the stock one; the workers' forkserver is started
+   and timed first, as a run starts it before its data stages;
 3. rollout selection episodes/min (``RolloutSelection``: ``--checks`` checks of ``--select-episodes``
    episodes from the validation placements of ``--dataset``, or of as many OpenCap demos collected
    first, untimed), start-up included, with 1 and 2 workers: 2 against 1.
 """
 
 import argparse
+import multiprocessing
 import os
 import tempfile
 import time
@@ -31,7 +33,7 @@ from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 from gazegoal.envs.control import LOOPS
 from gazegoal.training.actor import Actor
 from gazegoal.training.policy import make_policy, nll
-from gazegoal.training.rollouts import evaluate
+from gazegoal.training.rollouts import evaluate, start_worker_server
 
 OBS, GOAL, ACT = 49, 16, 14  # OpenCap's sizes
 
@@ -110,6 +112,16 @@ def main():
     gripper_dims = list(probe.unwrapped.gripper_dims)
     probe.close()
     act = Actor(policy, ACT, gripper_dims)
+
+    # a run starts the workers' forkserver before its data stages, so its imports are done when the
+    # first worker is wanted; here it is timed apart, and ready before the evaluations are timed
+    t0 = time.perf_counter()
+    start_worker_server()
+    ready = multiprocessing.get_context("forkserver").Process(target=os.getpid)
+    ready.start()
+    ready.join()
+    print(f"the workers' forkserver, with torch and robosuite imported: ready in {time.perf_counter() - t0:.1f} s "
+          "(bc.py starts it before collecting)", flush=True)
 
     rates = {}
     for loop in args.loops:
