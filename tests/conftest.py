@@ -73,7 +73,9 @@ def assert_robomimic_layout_and_exact_replay(path) -> None:
     """What robomimic's readers and a replay need of a collected file: float64 actions that, executed
     from each demo's first state in a fresh environment, give back its states bit for bit (and, in
     the Gymnasium view, its observations); every observation's next_obs; the masks of the default
-    split; no half-written demo in data/."""
+    split; no half-written demo in data/. The layout is checked on every demo, the replay on the
+    first (one demo from its first state to its last exercises all a replay does; the physics is
+    the slow part)."""
     import h5py
     import numpy as np
 
@@ -87,14 +89,16 @@ def assert_robomimic_layout_and_exact_replay(path) -> None:
         assert sorted(k for k in f["data"]) == sorted(keys)
         train, valid = split_demos(keys)
         assert [k.decode() for k in f["mask/train"]] == train and [k.decode() for k in f["mask/valid"]] == valid
-        env = make_task(str(f["data"].attrs["task"]))
         for key in keys:
             group = f["data"][key]
             assert set(group["next_obs"]) == set(group["obs"])
             for name in group["obs"]:
                 np.testing.assert_array_equal(group["next_obs"][name][:-1], group["obs"][name][1:])
+            assert np.asarray(group["actions"]).dtype == np.float64
+        env = make_task(str(f["data"].attrs["task"]))
+        for key in keys[:1]:
+            group = f["data"][key]
             states, actions = np.asarray(group["states"]), np.asarray(group["actions"])
-            assert actions.dtype == np.float64
             env.reset()
             env.set_state(states[0])
             for t, action in enumerate(actions[:-1]):

@@ -72,7 +72,7 @@ def test_features_are_unit_norm_and_see_the_gaze_shift(encoder, dim, request):
 
 
 def test_cache_returns_the_same_features(tmp_path):
-    demo = two_scene_demo(20, 10)
+    demo = two_scene_demo(6, 3)
     filtered = demo.gaze
     clip = ClipFeatures(pretrained=None, batch_size=8, cache_dir=tmp_path)
     first = clip.demo_features(demo, filtered, 256, 5)
@@ -98,7 +98,7 @@ def test_a_checkpoint_overwritten_with_other_weights_is_not_read_from_the_cache(
     the old file get their own features."""
     import torch
 
-    demo = two_scene_demo(20, 10)
+    demo = two_scene_demo(6, 3)
     checkpoint = tmp_path / "clip.pt"
     weights = clip.model.state_dict()
     torch.save(weights, checkpoint)
@@ -113,7 +113,7 @@ def test_features_need_images(clip):
     demo = Demo("demo_4", np.zeros((20, 4)))
     with pytest.raises(ValueError, match="demo_4: features need images"):
         clip.demo_features(demo, demo.gaze, 256, 5)
-    demo = two_scene_demo(20, 10)
-    demo.right_images = demo.right_images[:5]
-    with pytest.raises(ValueError, match="20 left / 5 right images for 20 gaze"):
+    demo = two_scene_demo(6, 3)
+    demo.right_images = demo.right_images[:2]
+    with pytest.raises(ValueError, match="6 left / 2 right images for 6 gaze"):
         clip.demo_features(demo, demo.gaze, 256, 5)

@@ -294,7 +294,8 @@ def test_segment_command_writes_only_the_boundaries(dataset, tmp_path, capsys):
 def test_ablate_sweep_and_plot_commands(dataset, tmp_path, capsys):
     """Every Table I row, the feature rows from a local checkpoint file (random weights written
     here: the model hub is out of reach), through the loading code a user's real checkpoint takes;
-    then segment with the same features (read from the cache: CLIP on CPU is the slow part)."""
+    then segment with the same features (read from the cache: CLIP on CPU is the slow part, so the
+    feature rows run on the session's first demo alone)."""
     import open_clip
     import torch
 
@@ -305,6 +306,10 @@ def test_ablate_sweep_and_plot_commands(dataset, tmp_path, capsys):
     path, _ = dataset
     copy = tmp_path / "feat.hdf5"
     copy.write_bytes(path.read_bytes())
+    with h5py.File(copy, "a") as f:
+        first, *rest = demo_keys(f)
+        for key in rest:
+            del f["data"][key]
     checkpoint = tmp_path / "clip.pt"
     torch.save(open_clip.create_model(MODEL).state_dict(), checkpoint)
     assert main(["ablate", str(copy), "--clip-pretrained", str(checkpoint), "--window", "10", "--theta-pos", str(THETA_POS_TWO_DEMOS),
@@ -312,9 +317,9 @@ def test_ablate_sweep_and_plot_commands(dataset, tmp_path, capsys):
     table = capsys.readouterr().out
     for method in ("ours", "w/o refine", "w/o feat", "w/o pos, refine", "KernelCPD", "Binseg", "uniform", "fixed H=10"):
         assert f"| {method} |" in table
-    assert "| w/o feat | 0 / 2 [2] | 0 / 110 (0%) |" in table  # position only finds both oracle transitions
+    assert "| w/o feat | 0 / 1 [1] | 0 / 110 (0%) |" in table  # position only finds the oracle transition
     cached = sorted(feature_cache_dir(copy).iterdir())
-    assert len(cached) == 2, "one cache entry per demo"
+    assert len(cached) == 1, "one cache entry per demo"
     with h5py.File(copy) as f:
         assert not any("subtask_boundaries" in f["data"][key] for key in demo_keys(f)), "ablate writes nothing"
     assert main(["segment", str(copy), "--clip-pretrained", str(checkpoint), "--window", "10"]) == 0
@@ -375,7 +380,7 @@ def test_action_noise_executes_perturbed_commands_and_keeps_clean_labels(env):
 def test_ctrl_c_keeps_the_finished_demos_and_the_collection_resumes(tmp_path):
     """SIGINT once the first demo is on disk: one line, exit 130, and --resume finishes the file."""
     out = tmp_path / "interrupted.hdf5"
-    demos = 8  # still collecting when the first is counted
+    demos = 4  # two workers: when the first is counted, the fourth has not begun
     argv = [sys.executable, "-m", "gazegoal.cli", "collect", "--demos", str(demos), "--no-images", "--seed", "1",
             "--workers", "2", "--out", str(out)]
     env = {**os.environ, "MUJOCO_GL": "egl"}

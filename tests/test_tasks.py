@@ -74,12 +74,14 @@ def test_gaze_lands_on_the_landmark_in_both_eyes(task):
             assert geom >= 0 and env.sim.model.geom_bodyid[geom] == env.landmark_bodies()[name], (name, camera)
 
 
-@pytest.mark.parametrize("task", TASKS)
-def test_same_seed_same_data(task, tmp_path):
-    a, b = tmp_path / "a.hdf5", tmp_path / "b.hdf5"
-    collect(task, demos=1, seed=21, out=a)
-    collect(task, demos=1, seed=21, out=b, workers=2)
-    with h5py.File(a) as fa, h5py.File(b) as fb:
+def test_same_seed_same_data(recorded, tmp_path):
+    """A seed's first demo collected alone, on one worker and without images, is the one the fixture
+    collected beside another on two workers with images: neither the workers nor rendering touch
+    the physics."""
+    task, path, _ = recorded
+    alone = tmp_path / "alone.hdf5"
+    collect(task, demos=1, seed=5, out=alone)
+    with h5py.File(path) as fa, h5py.File(alone) as fb:
         for name in ("states", "actions", "obs/gaze", "subtask"):
             assert np.asarray(fa[f"data/demo_0/{name}"]).tobytes() == np.asarray(fb[f"data/demo_0/{name}"]).tobytes()
 
