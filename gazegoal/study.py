@@ -4,15 +4,18 @@ as one row of a per-run CSV, and paired differences between settings, which
 
 Files, under one results folder (``docs/results/`` for the study)::
 
-    <task>/<setting>-<goal_source>-s<seed>.csv   one row per episode (EPISODE_FIELDS)
+    <task>/<setting>-<goal_source>-s<seed>.csv   one row per episode (EPISODE_FIELDS) in the training
+                                                  region; -<region> before .csv in another
+                                                  (the generalisation study, docs/results-generalization/)
     <task>/runs.csv                               one row per run: its folder, kept epoch and selection score,
                                                   the CPUs that trained and evaluated it (RUN_FIELDS)
 
 A run gives the same weights bit for bit only on the same kind of CPU (docs/training.md), so the
 run's row names the machines; rows of runs made before 2026-12-19 leave them blank.
 
-A pair of settings is compared on the training seeds both have, episode by episode: the same
-training seed, episode index and initial state (a mismatch is refused, not averaged over).
+A pair of settings is compared in one placement region on the training seeds both have, episode by
+episode: the same training seed, episode index and initial state (a mismatch is refused, not
+averaged over).
 """
 
 from __future__ import annotations
@@ -24,13 +27,18 @@ from pathlib import Path
 
 import numpy as np
 
+from gazegoal.envs.placements import TRAIN
 from gazegoal.envs.tasks import TASKS
 from gazegoal.files import write_csv
 from gazegoal.goals import GOAL_SOURCES
 from gazegoal.metrics import wilson
 
 EPISODE_FIELDS = ("task", "setting", "goal_source", "seed", "episode", "initial_state", "success", "subtasks_done",
-                  "steps")
+                  "steps", "region", "distance", "start_subtask")
+# the columns the generalisation study added (the placement region, its distance from the training
+# region in the region's unit, the true sub-task an episode started in), with the values that rows
+# written before them stand for: every episode of the first study started at the beginning, in training
+LATER_FIELDS = {"region": TRAIN, "distance": "0", "start_subtask": "0"}
 RUN_FIELDS = ("task", "setting", "goal_source", "seed", "run", "kept_epoch", "select_success", "select_progress",
               "trained_on", "evaluated_on")
 # the lines around the headline table that train/report.py writes into the project's README
@@ -138,15 +146,20 @@ def seeds_planned(task: str, setting: str) -> int:
     return max((h.seeds_required(task) for h in HYPOTHESES if h.applies(task) and setting in h.sides), default=SEEDS)
 
 
-def episode_file(results: Path, task: str, setting: str, goal_source: str, seed: int) -> Path:
-    return Path(results) / task / f"{key(setting)}-{goal_source}-s{seed}.csv"
+def episode_file(results: Path, task: str, setting: str, goal_source: str, seed: int, region: str = TRAIN) -> Path:
+    where = "" if region == TRAIN else f"-{region}"
+    return Path(results) / task / f"{key(setting)}-{goal_source}-s{seed}{where}.csv"
 
 
-def write_run(results: Path, episodes: list[dict], run: dict) -> Path:
-    """One run's episode rows into their own file, and its row into ``<task>/runs.csv`` (replacing
-    an earlier row of the same task, setting, goal source and seed). Returns the episode file."""
-    path = episode_file(results, run["task"], run["setting"], run["goal_source"], run["seed"])
-    write_csv(path, episodes, EPISODE_FIELDS)
+def write_run(results: Path, episodes: list[dict], run: dict, region: str = TRAIN) -> Path:
+    """One run's episode rows in ``region`` into their own file, and its row into ``<task>/runs.csv``
+    (replacing an earlier row of the same task, setting, goal source and seed: one training, however
+    many regions evaluated it). Returns the episode file."""
+    path = episode_file(results, run["task"], run["setting"], run["goal_source"], run["seed"], region)
+    for row in episodes:
+        if row.get("region", region) != region:
+            raise ValueError(f"{path}: episode {row.get('episode')} is from region {row['region']!r}, not {region!r}")
+    write_csv(path, [LATER_FIELDS | {"region": region} | row for row in episodes], EPISODE_FIELDS)
     index = path.parent / "runs.csv"
     same = lambda row: all(str(row[k]) == str(run[k]) for k in ("setting", "goal_source", "seed"))  # noqa: E731
     rows = [row for row in _read(index) if not same(row)] if index.exists() else []
@@ -160,22 +173,27 @@ def _read(path: Path) -> list[dict]:
 
 
 def load_episode_rows(results: Path) -> list[dict]:
-    """Every episode row under ``results`` (success and counts as numbers)."""
+    """Every episode row under ``results`` (success, counts and distance as numbers; a file from
+    before :data:`LATER_FIELDS` reads their training-region values)."""
+    required = [name for name in EPISODE_FIELDS if name not in LATER_FIELDS]
     rows = []
     for path in sorted(Path(results).glob("*/*.csv")):
         if path.name == "runs.csv":
             continue
         for row in _read(path):
-            missing = set(EPISODE_FIELDS) - set(row)
+            missing = set(required) - set(row)
             if missing:
-                raise ValueError(f"{path}: expected the columns {', '.join(EPISODE_FIELDS)}, missing {sorted(missing)}")
+                raise ValueError(f"{path}: expected the columns {', '.join(required)}, missing {sorted(missing)}")
+            row = LATER_FIELDS | row
             try:
                 rows.append(row | {"seed": int(row["seed"]), "episode": int(row["episode"]),
                                    "success": row["success"] in ("True", "1"),
-                                   "subtasks_done": int(row["subtasks_done"]), "steps": int(row["steps"])})
+                                   "subtasks_done": int(row["subtasks_done"]), "steps": int(row["steps"]),
+                                   "distance": float(row["distance"]), "start_subtask": int(row["start_subtask"])})
             except (TypeError, ValueError) as exc:  # a short row reads None, a bad one not a number
                 raise ValueError(f"{path}: episode row {row.get('episode')!r}: expected whole numbers in seed, "
-                                 f"episode, subtasks_done and steps ({exc})") from None
+                                 f"episode, subtasks_done, steps and start_subtask and a number in distance "
+                                 f"({exc})") from None
     return rows
 
 
@@ -183,11 +201,12 @@ def load_runs(results: Path) -> list[dict]:
     return [row for path in sorted(Path(results).glob("*/runs.csv")) for row in _read(path)]
 
 
-def successes(rows: list[dict], task: str, setting: str, goal_source: str) -> dict[int, dict[tuple, bool]]:
-    """Per training seed, ``(episode, initial_state) -> success`` of one setting."""
+def successes(rows: list[dict], task: str, setting: str, goal_source: str,
+              region: str = TRAIN) -> dict[int, dict[tuple, bool]]:
+    """Per training seed, ``(episode, initial_state) -> success`` of one setting in one region."""
     out: dict[int, dict[tuple, bool]] = {}
     for r in rows:
-        if (r["task"], r["setting"], r["goal_source"]) == (task, setting, goal_source):
+        if (r["task"], r["setting"], r["goal_source"], r["region"]) == (task, setting, goal_source, region):
             episodes = out.setdefault(r["seed"], {})
             if (r["episode"], r["initial_state"]) in episodes:
                 raise ValueError(f"{task} {setting!r} {goal_source} seed {r['seed']}: episode {r['episode']} "
@@ -203,7 +222,8 @@ def reruns(first: list[dict], again: list[dict]) -> list[dict]:
     def by_run(rows):
         out: dict[tuple, dict[tuple, dict]] = {}
         for r in rows:
-            out.setdefault((r["task"], r["setting"], r["goal_source"], r["seed"]), {})[(r["episode"], r["initial_state"])] = r
+            episode = (r["region"], r["episode"], r["initial_state"])
+            out.setdefault((r["task"], r["setting"], r["goal_source"], r["seed"]), {})[episode] = r
         return out
 
     before, out = by_run(first), []
@@ -231,14 +251,15 @@ def setting_summary(setting: str, wins: list[int], episodes: list[int], **means:
             "per_seed": [w / e for w, e in zip(wins, episodes)], "per_seed_wins": "/".join(map(str, wins)), **means}
 
 
-def paired(rows: list[dict], task: str, goal_source: str, a: str, b: str) -> dict[int, np.ndarray]:
-    """Per training seed both settings have, success of ``a`` minus success of ``b`` per episode."""
-    of_a, of_b = successes(rows, task, a, goal_source), successes(rows, task, b, goal_source)
+def paired(rows: list[dict], task: str, goal_source: str, a: str, b: str, region: str = TRAIN) -> dict[int, np.ndarray]:
+    """Per training seed both settings have, success of ``a`` minus success of ``b`` per episode in ``region``."""
+    of_a, of_b = successes(rows, task, a, goal_source, region), successes(rows, task, b, goal_source, region)
     diffs = {}
     for seed in sorted(set(of_a) & set(of_b)):
         if of_a[seed].keys() != of_b[seed].keys():
+            where = "" if region == TRAIN else f" in {region}"
             raise ValueError(f"{task} {goal_source} seed {seed}: {a!r} and {b!r} were not evaluated on the same "
-                             "episodes and initial states; they cannot be paired")
+                             f"episodes and initial states{where}; they cannot be paired")
         keys = sorted(of_a[seed])
         diffs[seed] = np.array([int(of_a[seed][k]) - int(of_b[seed][k]) for k in keys])
     return diffs

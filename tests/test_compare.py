@@ -9,7 +9,7 @@ from pathlib import Path
 
 import h5py
 
-from gazegoal.study import load_episode_rows, load_runs
+from gazegoal.study import load_episode_rows, load_runs, successes
 from gazegoal.training.runs import cpu_kind, machine
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -80,3 +80,14 @@ def test_compare_trains_each_setting_on_its_own_segmentation_and_resumes(dataset
     (run,) = [r for r in load_runs(results) if r["setting"] == "none" and r["goal_source"] == "demo"]
     assert run["kept_epoch"] == "0" and run["select_success"] != "", "the kept epoch and its selection score"
     assert run["trained_on"] == run["evaluated_on"] == cpu_kind(machine()), "the CPU that made the weights' bits"
+
+    # the same policy in another region: a file of its own, rows naming the region, one training
+    away = compare(*flags, "--settings", "none", "--goal-source", "learned", "--eval-placements", "train,y-4cm",
+                   "--runs", str(out), "--out", str(tmp_path / "away"), "--results", str(results))
+    assert away.returncode == 0 and "train NLL" not in away.stdout, away.stderr[-2000:]
+    assert (results / "OpenCap" / "none-learned-s0-y-4cm.csv").exists()
+    rows = [r for r in load_episode_rows(results) if (r["setting"], r["goal_source"]) == ("none", "learned")]
+    assert {(r["region"], r["distance"], r["start_subtask"]) for r in rows} == {("train", 0.0, 0), ("y-4cm", 4.0, 0)}
+    assert successes(rows, "OpenCap", "none", "learned").keys() == successes(rows, "OpenCap", "none", "learned",
+                                                                                 "y-4cm").keys() == {0}
+    assert len([r for r in load_runs(results) if (r["setting"], r["goal_source"]) == ("none", "learned")]) == 1

@@ -136,13 +136,9 @@ def test_collect_records_the_region_and_a_resume_in_another_is_refused(tmp_path)
         collect("OpenCap", demos=2, seed=2, out=out, resume=True, placements="y-2cm")
 
 
-def test_compare_evaluates_every_run_in_the_regions_but_writes_the_studys_rows_for_train_alone(capsys):
+def test_compare_evaluates_every_run_in_each_region_named():
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "train"))
     from compare import parse_args
 
-    _, base = parse_args(["--eval-placements", "train,y-2cm"])
+    _, base = parse_args(["--eval-placements", "train,y-2cm", "--results", "docs/results-generalization"])
     assert [at.eval_region for at in base.in_regions()] == ["train", "y-2cm"]
-    with pytest.raises(SystemExit):
-        parse_args(["--eval-placements", "train,y-2cm", "--results", "docs/results"])
-    assert capsys.readouterr().err.endswith(" error: --results: expected --eval-placements train (the "
-                                            "study's rows name no region yet), got 'train,y-2cm'\n")

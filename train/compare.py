@@ -25,7 +25,7 @@ the same policies can be compared under other evaluations::
 
 With ``--eval-placements train,y-2cm`` each policy is evaluated in every region named (trained
 once); the results have a row per setting, seed and region (``gaze @ y-2cm`` in the table), and
-``--results`` takes the training region alone until the study's rows name a region.
+``--results`` writes a file of rows per run and region, each row naming its region and distance.
 
 With ``--ray`` every run is a Ray task (``--ray ADDRESS`` joins a cluster: docs/cluster.md); the
 run folders, names and results are those of a local comparison, which either can resume.
@@ -46,7 +46,8 @@ import numpy as np
 from gazegoal import logs
 from gazegoal.dataset import DatasetError
 from gazegoal.files import write_csv
-from gazegoal.envs.placements import TRAIN
+from gazegoal.envs.placements import TRAIN, region
+from gazegoal.envs.tasks import task_class
 from gazegoal.envs.recorder import check_local_workers
 from gazegoal.episodes import usable_demos
 from gazegoal.pipeline import segment_dataset
@@ -106,9 +107,6 @@ def parse_args(argv: list[str] | None = None) -> tuple[StudyConfig, TrainConfig]
         parser.error(f"--first-seed: expected an integer >= 0, got {study.first_seed}")
     if base.eval_episodes < 1:
         parser.error(f"--eval-episodes: expected an integer >= 1 (a study compares evaluations), got {base.eval_episodes}")
-    if study.results and base.eval_placements != TRAIN:
-        parser.error(f"--results: expected --eval-placements {TRAIN} (the study's rows name no region yet), got "
-                     f"{base.eval_placements!r}")
     study.out = study.out or f"runs/compare-{base.task.lower()}"
     study.runs = study.runs or study.out
     return study, base
@@ -210,9 +208,11 @@ def export_episodes(results: Path, setting: str, config: TrainConfig, metrics: d
         seeds = demo_seeds(Path(where["dataset"]))
         evaluated = [seeds[name] for name in usable_demos(where["dataset"], config.goals, names=where["demos"])[0]]
         placement = lambda seed: evaluated[DemoOrder(len(evaluated)).pick(seed)]  # noqa: E731
+    distance = region(task_class(config.task), config.eval_region).distance
     rows = [{"task": config.task, "setting": setting, "goal_source": config.goal_source, "seed": config.seed,
              "episode": e["episode"], "initial_state": placement(int(e["seed"])), "success": e["success"],
-             "subtasks_done": e["progress"], "steps": e["length"]} for e in episodes]
+             "subtasks_done": e["progress"], "steps": e["length"], "region": config.eval_region,
+             "distance": f"{distance:g}", "start_subtask": 0} for e in episodes]
     log = json.loads((run_dir / "train_log.json").read_text())
     kept = next((entry for entry in log if entry.get("kept")), {})
     return write_run(results, rows, {"task": config.task, "setting": setting, "goal_source": config.goal_source,
@@ -220,7 +220,8 @@ def export_episodes(results: Path, setting: str, config: TrainConfig, metrics: d
                                      "select_success": kept.get("select_success", ""),
                                      "select_progress": kept.get("select_progress", ""),
                                      "trained_on": cpu_kind(json.loads((run_dir / "machine.json").read_text())),
-                                     "evaluated_on": cpu_kind(metrics["machine"]) if "machine" in metrics else ""})
+                                     "evaluated_on": cpu_kind(metrics["machine"]) if "machine" in metrics else ""},
+                     config.eval_region)
 
 
 def write_results(rows: list[dict], out: Path, study: StudyConfig, base: TrainConfig) -> None:
