@@ -1,5 +1,6 @@
 """Figures: change scores (the paper's Fig. 3), a segmentation strip (Fig. 4), sweep heatmaps, the
-downstream study's success bars and paired differences."""
+downstream study's success bars and paired differences, the generalisation study's success
+against distance from the training region."""
 
 from __future__ import annotations
 
@@ -98,6 +99,35 @@ def result_bars(summary: list[dict], path=None):
         axes[0, 1].set_ylabel("sub-tasks done (mean)")
     for ax in axes[0]:
         ax.set_xticks(*ticks, rotation=30, ha="right", fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def success_by_distance(lines: dict[str, list[dict]], title: str = "", path=None):
+    """Success against distance from the training region, one panel per kind of region (the scene
+    moved along y, the yaws turned, the arms' start pose) and one line per setting with its 95 %
+    interval as a band; the training region is each panel's distance 0 (``lines``: setting -> rows
+    of :func:`gazegoal.generalization.success_by_region`)."""
+    from gazegoal.envs.placements import REGIONS, TRAIN
+
+    known = {r.name: r for r in REGIONS}
+    kinds = list(dict.fromkeys(known[r["region"]].kind for rows in lines.values() for r in rows
+                               if r["region"] != TRAIN))
+    fig, axes = plt.subplots(1, max(len(kinds), 1), figsize=(3.4 * max(len(kinds), 1), 3.2), squeeze=False,
+                             sharey=True)
+    for ax, kind in zip(axes[0], kinds):
+        for setting, rows in lines.items():
+            points = sorted((r for r in rows if r["region"] == TRAIN or known[r["region"]].kind == kind),
+                            key=lambda r: r["distance"])
+            x = [r["distance"] for r in points]
+            ax.plot(x, [r["success"] / r["episodes"] for r in points], marker="o", label=setting)
+            ax.fill_between(x, [r["low"] for r in points], [r["high"] for r in points], alpha=0.2)
+        unit = next(r.unit for r in REGIONS if r.kind == kind)
+        ax.set_xlabel(f"{kind}: distance from the training region ({unit})")
+        ax.set_ylim(0, 1)
+    axes[0, 0].set_ylabel("success rate (95 % CI)")
+    axes[0, 0].legend(fontsize=7, loc="lower left")
+    fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     return _save(fig, path)
 

@@ -178,7 +178,7 @@ def load_episode_rows(results: Path) -> list[dict]:
     required = [name for name in EPISODE_FIELDS if name not in LATER_FIELDS]
     rows = []
     for path in sorted(Path(results).glob("*/*.csv")):
-        if path.name == "runs.csv":
+        if path.name == "runs.csv" or path.parent.name not in TASKS:  # a folder of its own (the expert's table)
             continue
         for row in _read(path):
             missing = set(required) - set(row)
@@ -198,7 +198,7 @@ def load_episode_rows(results: Path) -> list[dict]:
 
 
 def load_runs(results: Path) -> list[dict]:
-    return [row for path in sorted(Path(results).glob("*/runs.csv")) for row in _read(path)]
+    return [row for path in sorted(Path(results).glob("*/runs.csv")) if path.parent.name in TASKS for row in _read(path)]
 
 
 def successes(rows: list[dict], task: str, setting: str, goal_source: str,

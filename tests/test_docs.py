@@ -6,7 +6,7 @@ import importlib
 
 import pytest
 
-MODULES = ["gazegoal", "gazegoal.dataset", "gazegoal.segment", "gazegoal.goals", "gazegoal.intervals", "gazegoal.episodes", "gazegoal.machine", "gazegoal.wrappers", "gazegoal.envs.tasks",
+MODULES = ["gazegoal", "gazegoal.dataset", "gazegoal.segment", "gazegoal.goals", "gazegoal.intervals", "gazegoal.generalization", "gazegoal.episodes", "gazegoal.machine", "gazegoal.wrappers", "gazegoal.envs.tasks",
            "gazegoal.training.config", "gazegoal.training.actor"]
 
 

@@ -25,10 +25,10 @@ from pathlib import Path
 import gazegoal  # noqa: F401  (first: it pins numpy's numerics, as a collection runs)
 from gazegoal.envs.placements import regions
 from gazegoal.envs.tasks import TASKS, task_class
+from gazegoal.generalization import FULL, USABLE, expert_verdict
 from gazegoal.metrics import wilson
 
 FIELDS = ("task", "region", "distance", "unit", "seed", "action_noise", "success", "steps")
-USABLE, FULL = 0.95, 100  # the study uses a region where the expert succeeds on >= 95 % of 100 seeds
 
 
 @dataclass
@@ -113,10 +113,7 @@ def table(rows: list[dict]) -> str:
     for (task, name, distance, unit, noise), members in groups.items():
         k, n = sum(int(r["success"]) for r in members), len(members)
         low, high = wilson(k, n)
-        if n - k > (1 - USABLE) * FULL:
-            verdict = "no"
-        else:
-            verdict = "yes" if n >= FULL else f"open ({n} of {FULL} seeds)"
+        verdict = expert_verdict(k, n)
         lines.append(f"| {task} | {name} | {f'{float(distance):g} {unit}'.strip()} | {noise} | {k}/{n} ({k / n:.0%}) | "
                      f"{low:.2f} to {high:.2f} | {verdict} |")
     return "\n".join(lines)

@@ -2,6 +2,7 @@
 
     python train/report.py      # docs/results/<task>/*.csv -> docs/results/README.md, its charts, README.md's headline
                                 # and docs/reproduction/<task>/*.csv -> docs/reproduction/README.md
+                                # and docs/results-generalization/<task>/*.csv -> its README.md and figures
 
 Reads every episode that ``train/compare.py --results docs/results`` wrote (one CSV per task,
 setting, goal source and training seed) and writes, per task and goal source, each setting's
@@ -40,6 +41,9 @@ from gazegoal.study import (DOSE_MARGIN, EXPLORATORY, GROUPS, HEADLINE, HYPOTHES
                             SIDE_STUDIES, SOURCES, SideStudy, best_fixed, fixed_seeds, load_episode_rows, load_runs,
                             paired, reruns, seeds_planned, setting_summary, successes, tied_with_best)
 from gazegoal.training.config import arg, parse_config
+from generalization_page import write_page
+
+GENERALIZATION = "results-generalization"  # the generalisation study's folder, beside the first study's
 
 
 LEVEL = f"{CONFIDENCE:.0%}".replace("%", " %")  # the paired intervals' level, as the tables print it
@@ -454,6 +458,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{again / 'README.md'}: {count} runs trained again")
     print(f"{page}: {len(rows)} episodes, {len(tested)} paired comparisons" +
           (f"; the headline in {readme}" if readme else ""))
+    generalization = results.parent / GENERALIZATION
+    if not side and any((generalization / task).is_dir() for task in TASKS):
+        try:
+            print(write_page(generalization))
+        except (OSError, ValueError) as exc:
+            print(f"report.py: error: {generalization}: {exc}", file=sys.stderr)
+            return 2
     return 0
 
 

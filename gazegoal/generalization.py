@@ -1,0 +1,107 @@
+"""The generalisation study (docs/hypotheses.md, "2026-12-22: the generalisation study"): which
+placement regions it may use, each setting's success by region, and the paired comparisons G1
+and G2 with the study's verdict rule.
+
+A region is used only where the scripted expert succeeds on at least :data:`USABLE` of
+:data:`FULL` seeds (train/expert_regions.py measures it), so that a policy's failures there are
+its own. Per task and goal source, in each used outside region:
+
+* **G1**: gaze - none, paired by training seed and initial state;
+* **G2**: seed s's (gaze - none) outside minus its (gaze - none) in the training region: whether
+  gaze loses less than no goals when the scene moves (the interaction).
+
+Each is a family over the outside regions: Holm's correction within it, each direction read
+against :data:`~gazegoal.intervals.ALPHA`, as the first study does. G3, G4 and R1 need runs that
+have not been made (the fixed horizon chosen under each goal source, the relative goal input,
+mid-task starts).
+
+>>> expert_verdict(96, 100), expert_verdict(89, 95), expert_verdict(40, 40)
+('yes', 'no', 'open (40 of 100 seeds)')
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gazegoal.envs.placements import TRAIN
+from gazegoal.intervals import ALPHA, Interval, holm, seed_interval, verdict
+from gazegoal.metrics import wilson
+from gazegoal.study import paired, successes
+
+USABLE, FULL = 0.95, 100  # a region is used where the expert succeeds on >= 95 % of 100 seeds
+HYPOTHESES = {"G1": "gaze - none outside", "G2": "(gaze - none) outside - (gaze - none) in training"}
+
+
+def expert_verdict(successes_: int, seeds: int) -> str:
+    """Whether the study may use a region the expert succeeded in ``successes_`` of ``seeds`` times:
+    yes once :data:`FULL` seeds have run, no as soon as more have failed than :data:`USABLE` allows."""
+    if seeds - successes_ > (1 - USABLE) * FULL:
+        return "no"
+    return "yes" if seeds >= FULL else f"open ({seeds} of {FULL} seeds)"
+
+
+def usable_regions(expert_rows: list[dict], task: str) -> list[str]:
+    """The outside regions of ``task`` the expert rule admits (rows of train/expert_regions.py's file)."""
+    counts: dict[str, list[int]] = {}
+    for row in expert_rows:
+        if row["task"] == task and row["region"] != TRAIN:
+            counts.setdefault(row["region"], []).append(int(row["success"]))
+    return [name for name, wins in counts.items() if expert_verdict(sum(wins), len(wins)) == "yes"]
+
+
+def success_by_region(rows: list[dict], task: str, goal_source: str, setting: str) -> list[dict]:
+    """One setting's success in each region it ran in (training region first, then by distance):
+    region, distance, successes, episodes and the 95 % Wilson interval of the episodes pooled."""
+    out = []
+    for name in dict.fromkeys(r["region"] for r in rows if (r["task"], r["goal_source"], r["setting"]) ==
+                              (task, goal_source, setting)):
+        per_seed = successes(rows, task, setting, goal_source, name)
+        wins = sum(sum(episodes.values()) for episodes in per_seed.values())
+        n = sum(len(episodes) for episodes in per_seed.values())
+        distance = next(r["distance"] for r in rows if r["region"] == name and r["task"] == task)
+        out.append({"region": name, "distance": distance, "success": wins, "episodes": n,
+                    "low": wilson(wins, n)[0], "high": wilson(wins, n)[1]})
+    return sorted(out, key=lambda r: (r["region"] != TRAIN, r["distance"], r["region"]))
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """One hypothesis in one outside region: its interval, p-values and verdicts (raw and after Holm)."""
+
+    hypothesis: str
+    region: str
+    interval: Interval
+    p_above: float
+    p_below: float
+    holm_above: float = 1.0
+    holm_below: float = 1.0
+
+    @property
+    def verdict(self) -> str:
+        return verdict(self.interval.low, self.interval.high, 0.0)
+
+    @property
+    def holm_verdict(self) -> str:
+        return "supported" if self.holm_above < ALPHA else "refuted" if self.holm_below < ALPHA else "undetermined"
+
+
+def comparisons(rows: list[dict], task: str, goal_source: str, outside: list[str]) -> list[Comparison]:
+    """G1 and G2 in each region of ``outside`` where gaze and none have both run (G2: in the training
+    region too, on the seeds all four evaluations share), Holm-corrected within each hypothesis."""
+    inside = paired(rows, task, goal_source, "gaze", "none")
+    out = []
+    for hypothesis in HYPOTHESES:
+        family = []
+        for name in outside:
+            away = paired(rows, task, goal_source, "gaze", "none", name)
+            if hypothesis == "G2":
+                away = {s: np.array([away[s].mean() - inside[s].mean()]) for s in away if s in inside}
+            if away:
+                iv = seed_interval(away)
+                family.append(Comparison(hypothesis, name, iv, iv.p_above(0.0), iv.p_below(0.0)))
+        above, below = holm([c.p_above for c in family]), holm([c.p_below for c in family])
+        out += [Comparison(c.hypothesis, c.region, c.interval, c.p_above, c.p_below, a, b)
+                for c, a, b in zip(family, above, below)]
+    return out

@@ -1,0 +1,75 @@
+"""The generalisation study's analysis (gazegoal.generalization, train/generalization_page.py): the
+expert rule picks the regions, G1 and G2 pair within and across regions, and train/report.py
+writes the page and its figure beside the first study's."""
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from gazegoal.generalization import comparisons, usable_regions
+from gazegoal.study import load_episode_rows, write_run
+
+ROOT = Path(__file__).resolve().parents[1]
+RATES = {("gaze", "train"): 0.9, ("none", "train"): 0.9, ("gaze", "y-4cm"): 0.8, ("none", "y-4cm"): 0.3,
+         ("gaze", "arms-6cm"): 0.5, ("none", "arms-6cm"): 0.5}
+
+
+def simulated(results: Path, seeds: int = 5, episodes: int = 50) -> None:
+    """gaze and none on OpenCap with demo goals: alike in training, gaze far ahead in y-4cm."""
+    rng = np.random.default_rng(0)
+    for (setting, region), rate in RATES.items():
+        for seed in range(seeds):
+            rows = [{"task": "OpenCap", "setting": setting, "goal_source": "demo", "seed": seed, "episode": i,
+                     "initial_state": 1_000_000 + i, "success": bool(rng.random() < rate), "subtasks_done": 1,
+                     "steps": 100, "region": region, "distance": {"train": 0, "y-4cm": 4, "arms-6cm": 6}[region],
+                     "start_subtask": 0} for i in range(episodes)]
+            write_run(results, rows, {"task": "OpenCap", "setting": setting, "goal_source": "demo", "seed": seed,
+                                      "run": f"run-{setting}-{seed}", "kept_epoch": 99, "select_success": 1.0,
+                                      "select_progress": 1.0}, region)
+
+
+def expert_table(folder: Path) -> None:
+    """The expert masters y-4cm (100 of 100) but not arms-6cm (90 of 100)."""
+    (folder / "expert").mkdir(parents=True)
+    with (folder / "expert" / "episodes.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, ["task", "region", "seed", "success"])
+        writer.writeheader()
+        writer.writerows({"task": "OpenCap", "region": region, "seed": s, "success": int(s >= failures)}
+                         for region, failures in (("train", 0), ("y-4cm", 0), ("arms-6cm", 10)) for s in range(100))
+
+
+def test_g1_and_g2_in_the_regions_the_expert_masters(tmp_path):
+    simulated(tmp_path)
+    expert_table(tmp_path)
+    rows = load_episode_rows(tmp_path)  # the expert's folder is not a task's: not read as episodes
+    assert {r["region"] for r in rows} == {"train", "y-4cm", "arms-6cm"}
+    with (tmp_path / "expert" / "episodes.csv").open() as fh:
+        assert usable_regions(list(csv.DictReader(fh)), "OpenCap") == ["y-4cm"]
+    g1, g2 = comparisons(rows, "OpenCap", "demo", ["y-4cm"])
+    assert (g1.hypothesis, g1.region, g1.interval.seeds) == ("G1", "y-4cm", 5)
+    assert 0.35 < g1.interval.mean < 0.65 and g1.verdict == g1.holm_verdict == "supported"
+    inside = np.mean([r["success"] for r in rows if r["region"] == "train" and r["setting"] == "gaze"]) - np.mean(
+        [r["success"] for r in rows if r["region"] == "train" and r["setting"] == "none"])
+    assert np.isclose(g2.interval.mean, g1.interval.mean - inside), "G2: the outside difference less the inside one"
+    (even,) = [c for c in comparisons(rows, "OpenCap", "demo", ["arms-6cm"]) if c.hypothesis == "G1"]
+    assert even.verdict == "undetermined"
+
+
+def test_report_writes_the_generalisation_page_beside_the_study(tmp_path):
+    study, generalization = tmp_path / "results", tmp_path / "results-generalization"
+    simulated(study, seeds=1, episodes=5)  # the first study's folder, which report.py is pointed at
+    simulated(generalization, seeds=3)
+    expert_table(generalization)
+    report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(study), "--readme", ""]
+    result = subprocess.run(report, capture_output=True, text=True, check=False)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert f"{generalization / 'README.md'}: " in result.stdout
+    page = (generalization / "README.md").read_text()
+    assert "evaluated but not used (the rule says no, or has not decided): arms-6cm" in page
+    (g1,) = [line for line in page.splitlines() if line.startswith("| G1") and "| y-4cm |" in line]
+    assert "(interim: 3 of 5 seeds)" in g1
+    assert not [line for line in page.splitlines() if line.startswith("| G") and "arms-6cm" in line]
+    assert (generalization / "opencap-demo-distance.png").stat().st_size > 0
