@@ -66,6 +66,18 @@ def success_by_region(rows: list[dict], task: str, goal_source: str, setting: st
     return sorted(out, key=lambda r: (r["region"] != TRAIN, r["distance"], r["region"]))
 
 
+def drop(rows: list[dict], task: str, goal_source: str, setting: str, region: str) -> Interval | None:
+    """How much less often ``setting`` succeeds in ``region`` than in the training region: per training
+    seed its success rate there minus here (the scenes differ, so episodes pair only through the
+    seed), as a t-interval over the seeds both regions have; None where there are none."""
+    inside, outside = (successes(rows, task, setting, goal_source, name) for name in (TRAIN, region))
+    seeds = sorted(set(inside) & set(outside))
+    if not seeds:
+        return None
+    return seed_interval({s: np.array([np.mean(list(inside[s].values())) - np.mean(list(outside[s].values()))])
+                          for s in seeds})
+
+
 @dataclass(frozen=True)
 class Comparison:
     """One hypothesis in one outside region: its interval, p-values and verdicts (raw and after Holm)."""

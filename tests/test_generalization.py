@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gazegoal.generalization import comparisons, usable_regions
+from gazegoal.generalization import comparisons, drop, usable_regions
 from gazegoal.study import load_episode_rows, write_run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,6 +54,9 @@ def test_g1_and_g2_in_the_regions_the_expert_masters(tmp_path):
     inside = np.mean([r["success"] for r in rows if r["region"] == "train" and r["setting"] == "gaze"]) - np.mean(
         [r["success"] for r in rows if r["region"] == "train" and r["setting"] == "none"])
     assert np.isclose(g2.interval.mean, g1.interval.mean - inside), "G2: the outside difference less the inside one"
+    none_drop, gaze_drop = (drop(rows, "OpenCap", "demo", setting, "y-4cm") for setting in ("none", "gaze"))
+    assert 0.45 < none_drop.mean < 0.75 and gaze_drop.mean < 0.2, "none falls far outside, gaze little"
+    assert np.isclose(none_drop.mean - gaze_drop.mean, g2.interval.mean), "G2 is the difference of the drops"
     (even,) = [c for c in comparisons(rows, "OpenCap", "demo", ["arms-6cm"]) if c.hypothesis == "G1"]
     assert even.verdict == "undetermined"
 

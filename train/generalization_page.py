@@ -3,7 +3,7 @@
 table (train/expert_regions.py); ``train/report.py`` writes it beside the first study's pages.
 
 Per task and goal source: each setting's success in every region it ran in, the figure of success
-against distance from the training region, and G1 and G2 (gazegoal.generalization) in each outside
+against distance from the training region, each setting's drop from the training region, and G1 and G2 (gazegoal.generalization) in each outside
 region the expert rule admits, with raw and Holm-adjusted verdicts. Regions the rule leaves out,
 or has not decided yet, are named.
 """
@@ -15,7 +15,7 @@ from pathlib import Path
 
 from gazegoal.envs.tasks import TASKS
 from gazegoal.files import write_atomic
-from gazegoal.generalization import HYPOTHESES, comparisons, success_by_region, usable_regions
+from gazegoal.generalization import HYPOTHESES, comparisons, drop, success_by_region, usable_regions
 from gazegoal.intervals import CONFIDENCE
 from gazegoal.plots import success_by_distance
 from gazegoal.study import SOURCES, load_episode_rows
@@ -70,6 +70,14 @@ def source_section(rows: list[dict], task: str, source: str, used: list[str], fo
     for setting, found in by_setting.items():
         cells = {r["region"]: f"{r['success']}/{r['episodes']} ({r['low']:.2f}-{r['high']:.2f})" for r in found}
         lines.append(f"| {setting} | " + " | ".join(cells.get(name, "") for name in regions) + " |")
+    outside = [name for name in regions if name != "train"]
+    lines += ["", f"The drop from the training region per setting (success in the training region minus in the region, {LEVEL} t-interval over "
+              "the training seeds; the scenes differ, so episodes pair only through the seed):", "",
+              "| setting | " + " | ".join(outside) + " |", "|---" * (len(outside) + 1) + "|"]
+    for setting in settings:
+        drops = [drop(rows, task, source, setting, name) for name in outside]
+        lines.append(f"| {setting} | " + " | ".join(f"{d.mean:+.3f} ({d.low:+.3f} to {d.high:+.3f})" if d else ""
+                                                   for d in drops) + " |")
     tested = comparisons(rows, task, source, used) if {"gaze", "none"} <= set(settings) else []
     lines += ["", "| hypothesis | region | seeds | mean | interval | p above / below 0 | Holm-adjusted | verdict | "
               "after Holm |", "|---|---|---|---|---|---|---|---|---|"]
