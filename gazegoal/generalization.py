@@ -31,6 +31,7 @@ from gazegoal.metrics import wilson
 from gazegoal.study import paired, successes
 
 USABLE, FULL = 0.95, 100  # a region is used where the expert succeeds on >= 95 % of 100 seeds
+SEEDS = {"OpenCap": 5, "WrapCandy": 5, "MoveFlask": 3}  # the design's training seeds per task
 HYPOTHESES = {"G1": "gaze - none outside", "G2": "(gaze - none) outside - (gaze - none) in training"}
 
 

@@ -15,12 +15,11 @@ from pathlib import Path
 
 from gazegoal.envs.tasks import TASKS
 from gazegoal.files import write_atomic
-from gazegoal.generalization import HYPOTHESES, comparisons, drop, success_by_region, usable_regions
+from gazegoal.generalization import HYPOTHESES, SEEDS, comparisons, drop, success_by_region, usable_regions
 from gazegoal.intervals import CONFIDENCE
 from gazegoal.plots import success_by_distance
 from gazegoal.study import SOURCES, load_episode_rows
 
-SEEDS = {"OpenCap": 5, "WrapCandy": 5, "MoveFlask": 3}  # the design's training seeds (docs/hypotheses.md)
 EXPERT = "expert/episodes.csv"
 LEVEL = f"{CONFIDENCE:.0%}".replace("%", " %")
 
