@@ -3,8 +3,9 @@
 The stages, each importable from here: the dataset format (:func:`load_demos`), the segmenter
 (:class:`GazeSegmenter` with its :class:`SegmenterConfig`, :func:`segment_dataset` for a whole
 file), goals (:class:`GoalSpace`, :func:`load_episodes`) and the goal-conditioned wrapper
-(:class:`SubgoalWrapper` fed by :class:`DemoGoals` or :class:`LearnedGoals`). Training, which needs
-torch, is :mod:`gazegoal.training`; the simulation is :mod:`gazegoal.envs`.
+(:class:`SubgoalWrapper` fed by :class:`DemoGoals` or :class:`LearnedGoals`; ``gym.make`` takes a
+:class:`GoalSpec`). Training, which needs torch, is :mod:`gazegoal.training`; the simulation is
+:mod:`gazegoal.envs`.
 
 Importing the package registers the Gymnasium ids ``GazeGoal-OpenCap``, ``GazeGoal-MoveFlask`` and
 ``GazeGoal-WrapCandy`` (string entry points, so robosuite is imported only when an environment is
@@ -40,7 +41,7 @@ _EXPORTS = {
     "DatasetError": "dataset", "Demo": "dataset", "load_demos": "dataset",
     "SegmenterConfig": "segment", "GazeSegmenter": "segment", "Segmentation": "segment",
     "segment_dataset": "pipeline",
-    "SCHEMES": "goals", "GoalSpace": "goals", "Episode": "goals", "load_episodes": "episodes",
+    "SCHEMES": "goals", "GoalSpace": "goals", "GoalSpec": "goals", "Episode": "goals", "load_episodes": "episodes",
     "SubgoalWrapper": "wrappers", "DemoGoals": "wrappers", "LearnedGoals": "wrappers", "DemoStarts": "wrappers",
 }
 
@@ -60,7 +61,7 @@ ENV_ID = "GazeGoal-{}"  # a task's Gymnasium id
 
 __all__ = [
     "TASKS", "DatasetError", "Demo", "load_demos", "SegmenterConfig", "GazeSegmenter", "Segmentation",
-    "segment_dataset", "SCHEMES", "GoalSpace", "Episode", "load_episodes", "SubgoalWrapper", "DemoGoals",
+    "segment_dataset", "SCHEMES", "GoalSpace", "GoalSpec", "Episode", "load_episodes", "SubgoalWrapper", "DemoGoals",
     "LearnedGoals", "DemoStarts", "ENV_ID", "env_id", "__version__",
 ]
 

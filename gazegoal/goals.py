@@ -16,6 +16,8 @@ with like.
 Image goals are an option on top: the goal frame's stereo pair (``stereo``, channel-first uint8
 ``(6, H, W)``, left then right) or its CLIP embedding (``clip``, both eyes' 512-d features
 concatenated). Reaching is still judged on the goal vector; the image only conditions the policy.
+
+What an env is given as goals (scheme, source, slack, images) is one :class:`GoalSpec`.
 """
 
 from __future__ import annotations
@@ -24,12 +26,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .features import DEFAULT_PRETRAINED, missing_checkpoint
+
 SCHEMES = ("gaze", "oracle", "fixed", "final", "none")
 GOAL_IMAGES = ("stereo", "clip")
 # where sub-goals come from at test time: held-out demos, or a predictor (learned-windows: a fixed
 # horizon's predictor with one map per window index, docs/hypotheses.md's E2)
 GOAL_SOURCES = ("demo", "learned", "learned-windows")
 DEFAULT_HORIZON = 10  # the fixed scheme's sub-goal horizon in steps, robomimic HBC's
+# steps a rollout may spend past a sub-goal's segment length before the next sub-goal is given
+DEFAULT_SLACK = 10
 
 
 @dataclass(frozen=True)
@@ -91,6 +97,80 @@ def check_source(scheme: str, source: str) -> None:
     if scheme == "none" and source == "learned-windows":
         raise ValueError("goal source learned-windows: no effect with goal scheme none (no goals, so no predictor "
                          "to give one map per window); expected learned (fresh placements) or demo (the demos' own)")
+
+
+class GoalSpecError(ValueError):
+    """A refused :class:`GoalSpec`: ``fields`` are the fields at fault, so that a caller can name
+    them as its user wrote them (:meth:`named`: bc.py's flags, ``gym.make``'s keywords)."""
+
+    def __init__(self, fields: tuple[str, ...], reason: str):
+        super().__init__(f"{'/'.join(fields)}: {reason}")
+        self.fields, self.reason = fields, reason
+
+    def named(self, names: dict[str, str]) -> ValueError:
+        """The same refusal with each field called ``names[field]``."""
+        return ValueError(f"{'/'.join(names[f] for f in self.fields)}: {self.reason}")
+
+
+@dataclass(frozen=True)
+class GoalSpec:
+    """What a goal-conditioned env is given as goals, checked once, when made: the goal scheme
+    ``goals`` (``horizon``: the fixed scheme's, in steps), where sub-goals come from at test time
+    (``source``: one of :data:`GOAL_SOURCES`), the ``slack`` steps a rollout may spend past a
+    sub-goal's segment length before the next, and the goal frame's image as an extra input
+    (``images``: None, ``stereo`` or ``clip``; ``clip_pretrained``: the open_clip tag or checkpoint
+    of ``clip``, None for random weights). ``gym.make`` takes one whole, and
+    :attr:`TrainConfig.goal_spec <gazegoal.training.config.TrainConfig.goal_spec>` is a run's.
+
+        >>> import gymnasium as gym
+        >>> env = gym.make("gazegoal:GazeGoal-OpenCap", goal=GoalSpec("none"))  # no goals: no dataset needed
+        >>> obs, info = env.reset(seed=0)
+        >>> bool(obs["desired_goal"].any())
+        False
+        >>> env.close()
+        >>> GoalSpec("fixed", horizon=5, source="learned")
+        GoalSpec(goals='fixed', horizon=5, source='learned', slack=10, images=None, clip_pretrained='laion2b_s34b_b79k')
+        >>> GoalSpec("gaze", source="learned", images="stereo")
+        Traceback (most recent call last):
+        ...
+        gazegoal.goals.GoalSpecError: images: expected goal source demo and a goal scheme, got goal source learned
+        and goal scheme gaze (a learned predictor outputs goal vectors, not frames)
+
+    With demo goals, ``gym.make("GazeGoal-OpenCap", goal=GoalSpec("gaze"), dataset="data/opencap-200.hdf5")``.
+    """
+
+    goals: str = "none"
+    horizon: int = DEFAULT_HORIZON
+    source: str = "demo"
+    slack: int = DEFAULT_SLACK
+    images: str | None = None
+    clip_pretrained: str | None = DEFAULT_PRETRAINED
+
+    def __post_init__(self):
+        try:
+            check_scheme(self.goals, self.horizon)
+        except ValueError as exc:
+            raise GoalSpecError(("goals", "horizon"), str(exc)) from None
+        if self.source not in GOAL_SOURCES:
+            raise GoalSpecError(("source",), f"expected one of {', '.join(GOAL_SOURCES)}, got {self.source!r}")
+        try:
+            check_source(self.goals, self.source)
+        except ValueError as exc:
+            raise GoalSpecError(("source", "goals"), str(exc)) from None
+        if self.slack < 0:
+            raise GoalSpecError(("slack",), f"expected an integer >= 0, got {self.slack}")
+        if self.images not in (None, *GOAL_IMAGES):
+            raise GoalSpecError(("images",), f"expected None or one of {', '.join(GOAL_IMAGES)}, got {self.images!r}")
+        if self.images is not None and (self.source != "demo" or self.goals == "none"):
+            raise GoalSpecError(("images",), f"expected goal source demo and a goal scheme, got goal source "
+                                f"{self.source} and goal scheme {self.goals} (a learned predictor outputs goal "
+                                "vectors, not frames)")
+        if self.images == "clip" and missing_checkpoint(self.clip_pretrained):
+            raise GoalSpecError(("clip_pretrained",), f"expected an open_clip tag or a checkpoint file, got "
+                                f"{self.clip_pretrained!r}, which does not exist")
+        if self.images == "clip" and self.clip_pretrained in ("none", "None"):  # one spelling of no weights
+            raise GoalSpecError(("clip_pretrained",), f"expected an open_clip tag, a checkpoint file or None (random "
+                                f"weights), got the string {self.clip_pretrained!r}")
 
 
 def boundaries_from_subtask(subtask: np.ndarray) -> np.ndarray:

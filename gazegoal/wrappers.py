@@ -42,10 +42,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from .goals import DEFAULT_HORIZON, Episode, GoalSpace, check_scheme, goal_indices, segment_ends
-
-# steps a rollout may spend past a sub-goal's segment length before the next sub-goal is given
-DEFAULT_SLACK = 10
+from .goals import DEFAULT_HORIZON, DEFAULT_SLACK, Episode, GoalSpace, check_scheme, goal_indices, segment_ends
 
 
 class GoalSource:

@@ -80,7 +80,7 @@ def test_bc_with_stereo_image_goals(data, test_set, tmp_path):
         (["--goals", "fixed", "--horizon", "0"], "horizon: expected >= 1 steps for the fixed scheme, got 0"),
         (["--task", "OpenBox"], "--task: expected one of OpenCap, MoveFlask, WrapCandy, got 'OpenBox'"),
         (["--goal-source", "oracle"], "--goal-source: expected one of demo, learned, learned-windows, got 'oracle'"),
-        (["--goal-images", "stereo"], "--goal-images: expected --goal-source demo and a goal scheme"),
+        (["--goal-images", "stereo"], "--goal-images: expected goal source demo and a goal scheme"),
         (["--goals", "none", "--goal-source", "learned-windows"],
          "--goal-source/--goals: goal source learned-windows: no effect with goal scheme none"),
         (["--goal-slack", "-1"], "--goal-slack: expected an integer >= 0, got -1"),
@@ -426,6 +426,22 @@ def test_rollout_selection_names_the_run_by_what_its_rollouts_depend_on():
     assert run_params(TrainConfig(goal_source="demo")) == rollouts
     assert run_params(TrainConfig(goal_slack=5)) != rollouts
     assert run_params(TrainConfig(select="nll", select_every=3)) == run_params(TrainConfig(select="nll"))
+
+
+def test_a_run_gives_gym_make_its_goal_spec_whole():
+    """TrainConfig's flat goal flags make one GoalSpec (the flags' none is None), which every env of
+    the run is given; selection rollouts change its source alone."""
+    from gazegoal.goals import GoalSpec
+    from gazegoal.training import TrainConfig
+    from gazegoal.training.rollouts import rollout_kwargs
+    from gazegoal.training.selection import selection_env_kwargs
+
+    config = TrainConfig(goals="oracle", goal_source="learned", goal_slack=4, clip_pretrained="none")
+    assert config.goal_spec == GoalSpec("oracle", source="learned", slack=4, images=None, clip_pretrained=None)
+    assert rollout_kwargs(config, dataset="d") == {"goal": config.goal_spec, "control_loop": "lean",
+                                                   "max_episode_steps": None, "dataset": "d"}
+    assert rollout_kwargs(replace(config, max_steps=12))["max_episode_steps"] == 12
+    assert selection_env_kwargs(config, ["demo_0"])["goal"] == replace(config.goal_spec, source="demo")
 
 
 def test_control_loop_names_an_evaluation_only_away_from_lean():

@@ -13,7 +13,7 @@ from conftest import THETA_POS_TWO_DEMOS
 import gazegoal  # noqa: F401  (registers the ids)
 from gazegoal.dataset import DatasetError
 from gazegoal.episodes import load_episodes, usable_demos
-from gazegoal.goals import GoalSpace, boundaries_from_subtask, goal_indices, segment_ends
+from gazegoal.goals import GoalSpace, GoalSpec, GoalSpecError, boundaries_from_subtask, goal_indices, segment_ends
 from gazegoal.envs.opencap import OpenCap
 
 SPACE = GoalSpace.from_spec(OpenCap.goal_spec)
@@ -81,8 +81,7 @@ def test_goals_match_boundaries_and_achieved_goal(segmented):
 
 
 def test_replaying_a_demo_reaches_every_subgoal(segmented):
-    env = gym.make("GazeGoal-OpenCap", goals="oracle", goal_source="demo", dataset=str(segmented),
-                   demos=["demo_0"])
+    env = gym.make("GazeGoal-OpenCap", goal=GoalSpec("oracle", source="demo"), dataset=str(segmented), demos=["demo_0"])
     obs, info = env.reset(seed=0)
     with h5py.File(segmented) as f:
         actions = np.asarray(f["data/demo_0/actions"])
@@ -121,6 +120,31 @@ def test_no_goals_start_from_the_held_out_demos(segmented):
     fresh = gym.make("GazeGoal-OpenCap", goals="none")
     obs, _ = fresh.reset(seed=1)
     assert np.linalg.norm(fresh.unwrapped._observe()["bottle_pos"] - bottles[1]) > 1e-3
+
+
+def test_gym_make_takes_a_goal_spec_or_its_fields_as_keywords(segmented):
+    """One spec, checked when made: its fields as gym.make's keywords make the same env and are
+    refused in those keywords' names; a spec and keywords together are refused."""
+    spec = GoalSpec("fixed", horizon=5, source="learned", slack=3)
+    made = [gym.make("GazeGoal-OpenCap", dataset=str(segmented), **goal)
+            for goal in ({"goal": spec}, {"goals": "fixed", "horizon": 5, "goal_source": "learned", "slack": 3})]
+    (first, _), (second, _) = (env.reset(seed=2) for env in made)
+    assert all(np.array_equal(first[k], second[k]) for k in first)
+    assert [(s.horizon, s.slack, s.shared) for s in (env.get_wrapper_attr("source") for env in made)] == [(5, 3, True)] * 2
+    with pytest.raises(TypeError, match="expected goal=GoalSpec\\(...\\) or its fields as keywords, got both"):
+        gym.make("GazeGoal-OpenCap", goal=spec, goals="gaze")
+    with pytest.raises(TypeError, match="expected goal to be a GoalSpec, got 'gaze'"):
+        gym.make("GazeGoal-OpenCap", goal="gaze")
+    with pytest.raises(TypeError, match="unexpected keyword argument 'goal_slack'"):
+        gym.make("GazeGoal-OpenCap", goal_slack=3)
+    with pytest.raises(ValueError, match="^slack: expected an integer >= 0, got -1$"):
+        gym.make("GazeGoal-OpenCap", slack=-1)
+    with pytest.raises(GoalSpecError, match="^source: expected one of demo, learned, learned-windows, got 'oracle'$"):
+        GoalSpec("gaze", source="oracle")
+    with pytest.raises(GoalSpecError, match="^images: expected None or one of stereo, clip, got 'none'$"):
+        GoalSpec("gaze", images="none")
+    with pytest.raises(GoalSpecError, match="^clip_pretrained: expected an open_clip tag, a checkpoint file or None"):
+        GoalSpec("gaze", images="clip", clip_pretrained="None")
 
 
 @pytest.mark.parametrize("goals, source", [("none", "demo"), ("gaze", "demo"), ("fixed", "learned-windows")])
@@ -240,7 +264,7 @@ def test_bad_wrapper_input(dataset, segmented, tmp_path):
         gym.make("GazeGoal-OpenCap", goals="gaze")
     with pytest.raises(ValueError, match="goal_source: expected one of demo, learned, learned-windows, got 'oracle'"):
         gym.make("GazeGoal-OpenCap", goals="gaze", goal_source="oracle", dataset=str(segmented))
-    with pytest.raises(ValueError, match="expected goal_source='demo' and a goal scheme"):
+    with pytest.raises(ValueError, match="goal_images: expected goal source demo and a goal scheme"):
         gym.make("GazeGoal-OpenCap", goals="gaze", goal_source="learned", dataset=str(segmented), goal_images="stereo")
     with pytest.raises(DatasetError, match=r"data/demo_0 has no obs/stereo_left_image.*gazegoal render"):
         unrendered = tmp_path / "unrendered.hdf5"

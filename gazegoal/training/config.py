@@ -9,6 +9,8 @@ have one home. Validation lives in ``__post_init__``: a configuration built in P
     >>> config = TrainConfig(goals="fixed", horizon=5, task="MoveFlask")
     >>> config.dataset
     'data/moveflask-200.hdf5'
+    >>> config.goal_spec
+    GoalSpec(goals='fixed', horizon=5, source='learned', slack=10, images=None, clip_pretrained='laion2b_s34b_b79k')
     >>> TrainConfig(chunk=0)
     Traceback (most recent call last):
     ...
@@ -26,15 +28,17 @@ from pathlib import Path
 from gazegoal.constants import DEFAULT_LOOP, LOOPS, VALID_FRACTION, parse_size
 from gazegoal.envs.placements import REGIONS, TRAIN, regions
 from gazegoal.envs.tasks import TASKS, task_class
-from gazegoal.features import DEFAULT_PRETRAINED, missing_checkpoint
-from gazegoal.goals import DEFAULT_HORIZON, GOAL_IMAGES, GOAL_SOURCES, SCHEMES, check_scheme, check_source
-from gazegoal.wrappers import DEFAULT_SLACK
+from gazegoal.features import DEFAULT_PRETRAINED
+from gazegoal.goals import DEFAULT_HORIZON, DEFAULT_SLACK, GOAL_IMAGES, SCHEMES, GoalSpec, GoalSpecError
 
 # what --ray ADDRESS names besides "local" (a Ray instance started on this machine): a cluster
 RAY_ADDRESSES = ("auto", "HOST:6379", "ray://HOST:10001")
 SELECTIONS = ("rollouts", "nll")  # how the kept epoch is chosen (--select)
 LR_SCHEDULES = ("constant", "cosine")  # --lr-schedule
 TEST_SEED = 1_000_000  # the first seed of a test set's collection: past any training collection's
+# the field of TrainConfig that gives each GoalSpec field: flat flags, as run names hash them (runs.py)
+GOAL_FIELDS = {"goals": "goals", "horizon": "horizon", "source": "goal_source", "slack": "goal_slack",
+               "images": "goal_images", "clip_pretrained": "clip_pretrained"}
 
 
 def default_dataset(task: str, demos: int) -> str:
@@ -111,7 +115,8 @@ class TrainConfig:
     workers: int = arg(2, "processes for collection and evaluation")
     binary_gripper: bool = arg(True, "threshold the cloned gripper command at 0 (the demos' are +-1)")
     goal_images: str = arg("none", f"the goal frame's image as an extra input: none | {' | '.join(GOAL_IMAGES)}")
-    clip_pretrained: str = arg(DEFAULT_PRETRAINED, "open_clip tag or checkpoint for --goal-images clip")
+    clip_pretrained: str = arg(DEFAULT_PRETRAINED, "open_clip tag or checkpoint for --goal-images clip (none: random "
+                                                   "weights)")
     image_size: str = arg("96x54", "WxH rendered when --goal-images needs frames and the dataset has none")
     videos: int = arg(0, "GIFs of the first N evaluation episodes (head camera)")
     rerun: int = arg(0, "Rerun recordings (.rrd) of the first N evaluation episodes: the current sub-goal, its "
@@ -126,23 +131,20 @@ class TrainConfig:
     def __post_init__(self):
         self.dataset = self.dataset or default_dataset(self.task, self.demos)
         self.test_dataset = self.test_dataset or default_test_dataset(self.task, self.test_demos)
-        try:
-            check_scheme(self.goals, self.horizon)
-        except ValueError as exc:
-            raise ValueError(f"--goals/--horizon: {exc}") from None
-        choices = {"task": tuple(TASKS), "goal_source": GOAL_SOURCES, "control_loop": LOOPS,
-                   "goal_images": ("none", *GOAL_IMAGES), "select": SELECTIONS, "lr_schedule": LR_SCHEDULES}
+        # goal_images in the flag's words (none for None); GoalSpec checks the rest
+        choices = {"task": tuple(TASKS), "control_loop": LOOPS, "goal_images": ("none", *GOAL_IMAGES),
+                   "select": SELECTIONS, "lr_schedule": LR_SCHEDULES}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{flag(name)}: expected one of {', '.join(allowed)}, got {getattr(self, name)!r}")
         try:
-            check_source(self.goals, self.goal_source)
-        except ValueError as exc:
-            raise ValueError(f"--goal-source/--goals: {exc}") from None
+            self.goal_spec  # made to be checked, its refusals named by the flags
+        except GoalSpecError as exc:
+            raise exc.named({field: flag(name) for field, name in GOAL_FIELDS.items()}) from None
         for name in ("epochs", "batch_size", "workers", "chunk", "demos", "select_every", "select_episodes", "test_demos"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{flag(name)}: expected an integer >= 1, got {getattr(self, name)}")
-        for name in ("eval_episodes", "goal_slack", "max_steps", "videos", "rerun", "seed"):
+        for name in ("eval_episodes", "max_steps", "videos", "rerun", "seed"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{flag(name)}: expected an integer >= 0, got {getattr(self, name)}")
         for name in ("goal_noise", "action_noise"):
@@ -165,17 +167,10 @@ class TrainConfig:
             raise ValueError(f"--ema: expected a number in [0, 1), got {self.ema}")
         if not 0 < self.valid_fraction < 1:
             raise ValueError(f"--valid-fraction: expected a number in (0, 1), got {self.valid_fraction}")
-        if self.goal_images != "none" and (self.goal_source != "demo" or self.goals == "none"):
-            raise ValueError("--goal-images: expected --goal-source demo and a goal scheme, got --goal-source "
-                             f"{self.goal_source} --goals {self.goals} (a learned predictor outputs goal vectors, "
-                             "not frames)")
         try:
             parse_size(self.image_size)
         except ValueError as exc:
             raise ValueError(f"--image-size: {exc}") from None
-        if self.goal_images == "clip" and missing_checkpoint(self.clip_pretrained):
-            raise ValueError(f"--clip-pretrained: expected an open_clip tag or a checkpoint file, got "
-                             f"{self.clip_pretrained!r}, which does not exist")
         for name, package, extra in (("tensorboard", "tensorboard", "tb"), ("ray", "ray", "ray")):
             if getattr(self, name):
                 try:
@@ -189,6 +184,12 @@ class TrainConfig:
                 from gazegoal.view import MISSING_EXTRA
 
                 raise ValueError(f"--rerun: {MISSING_EXTRA}") from None
+
+    @property
+    def goal_spec(self) -> GoalSpec:
+        """The run's goals as ``gym.make`` takes them (:data:`GOAL_FIELDS`), the flags' word none as None."""
+        values = {field: getattr(self, name) for field, name in GOAL_FIELDS.items()}
+        return GoalSpec(**values | {field: None for field in ("images", "clip_pretrained") if values[field] == "none"})
 
     def in_regions(self) -> list[TrainConfig]:
         """One configuration per region of ``--eval-placements``: what each evaluation runs and is named by."""

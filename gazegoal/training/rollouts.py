@@ -48,15 +48,10 @@ def episode_seed(seed: int, episode: int) -> int:
 
 
 def rollout_kwargs(config: TrainConfig, **where) -> dict:
-    """``gym.make`` keywords of a run's rollouts: its scheme, goal source, slack, physics loop, step
-    limit and image goals, and ``where`` they start (dataset, demos, placements; or another goal source)."""
-    kwargs = dict(goals=config.goals, goal_source=config.goal_source, horizon=config.horizon, slack=config.goal_slack,
-                  control_loop=config.control_loop) | where
-    if config.max_steps:
-        kwargs["max_episode_steps"] = config.max_steps
-    if config.goal_images != "none":
-        kwargs.update(goal_images=config.goal_images, clip_pretrained=config.clip_pretrained)
-    return kwargs
+    """``gym.make`` keywords of a run's rollouts: its goals (:attr:`TrainConfig.goal_spec`), physics
+    loop and step limit (None: the task's registered one), and ``where`` they start (dataset, demos,
+    placements), or another ``goal``."""
+    return dict(goal=config.goal_spec, control_loop=config.control_loop, max_episode_steps=config.max_steps or None) | where
 
 
 def eval_env_kwargs(config: TrainConfig, train: list[str], valid: list[str]) -> dict:

@@ -12,6 +12,8 @@ learned goals starts from fresh placements and is apart already.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from .actor import Actor
@@ -22,7 +24,7 @@ from .rollouts import Rollouts, rollout_kwargs
 def selection_env_kwargs(config: TrainConfig, valid: list[str]) -> dict:
     """``gym.make`` keywords of the selection rollouts: the validation demos' placements and their
     own sub-goals, whatever goal source the run is evaluated with (so one policy serves both)."""
-    return rollout_kwargs(config, goal_source="demo", dataset=config.dataset, demos=valid)
+    return rollout_kwargs(config, goal=replace(config.goal_spec, source="demo"), dataset=config.dataset, demos=valid)
 
 
 class RolloutSelection:
