@@ -54,7 +54,7 @@ def make_env(
     source = None
     if goal.goals == "none" and dataset is not None and goal.source == "demo":
         episodes, _ = load_episodes(dataset, space, "final", task=task, names=demos)
-        base = DemoStarts(base, [episode.initial_state for episode in episodes])
+        base = DemoStarts(base, [episode.initial_state for episode in episodes], [episode.name for episode in episodes])
     elif goal.goals != "none":
         if dataset is None:
             raise ValueError(f"goals={goal.goals!r} needs a dataset of {task} demos (dataset=PATH)")

@@ -52,6 +52,7 @@ class GoalSource:
     elapsed: int = 0  # steps spent on the current sub-goal
     count: int = 1  # sub-goals in an episode
     image_space: gym.spaces.Box | None = None  # set by sources that also give image goals
+    demo: str | None = None  # the demo the episode started from, for sources that start from demos
 
     def start(self, seed: int | None = None) -> dict:
         """Begin an episode; returns options for the task's reset (for example an initial state)."""
@@ -113,6 +114,7 @@ class DemoGoals(GoalSource):
         """The demo ``seed % len(episodes)`` when seeded (reproducible resets), else the next one."""
         super().start()
         episode = self.episodes[self.order.pick(seed)]
+        self.demo = episode.name
         ends = segment_ends(self.scheme, len(episode), episode.boundaries, self.horizon)
         self.targets = episode.goals[ends]
         starts = np.concatenate([[0], ends[:-1] + 1])
@@ -286,6 +288,8 @@ class SubgoalWrapper(EntryPointWrapper):
         achieved = self.space.vector(obs)
         self._desired = self.source.goal(achieved) if self.source else np.zeros_like(self._desired)
         info.update(subtask=0, subgoals_reached=0)
+        if self.source is not None and self.source.demo is not None:
+            info["demo"] = self.source.demo
         return self._wrap(obs, achieved), info
 
     def step(self, action):
@@ -358,13 +362,19 @@ class DemoStarts(EntryPointWrapper):
         >>> env.close()
     """
 
-    def __init__(self, env: gym.Env, states: list[np.ndarray]):
+    def __init__(self, env: gym.Env, states: list[np.ndarray], names: list[str] | None = None):
         super().__init__(env)
         if not states:
             raise ValueError("DemoStarts: expected at least one initial state, got none")
-        self.states = states
+        if names is not None and len(names) != len(states):
+            raise ValueError(f"DemoStarts: expected a name per state ({len(states)}), got {len(names)}")
+        self.states, self.names = states, names
         self.order = DemoOrder(len(states))
 
     def reset(self, *, seed=None, options=None):
-        options = {"state": self.states[self.order.pick(seed)], **(options or {})}
-        return self.env.reset(seed=seed, options=options)
+        """The episode's demo state (``info["demo"]``: its name, where names were given)."""
+        index = self.order.pick(seed)
+        obs, info = self.env.reset(seed=seed, options={"state": self.states[index], **(options or {})})
+        if self.names is not None:
+            info["demo"] = self.names[index]
+        return obs, info

@@ -113,13 +113,18 @@ def test_no_goals_start_from_the_held_out_demos(segmented):
         bottles = [np.asarray(f[f"data/demo_{i}/obs/bottle_pos"][0]) for i in (0, 1)]
     assert np.linalg.norm(bottles[0] - bottles[1]) > 1e-3, "the two demos start from different placements"
     for seed in (1, 0, 3):
-        obs, _ = env.reset(seed=seed)
+        obs, info = env.reset(seed=seed)
+        assert info["demo"] == f"demo_{seed % 2}", "the reset names the demo it started from"
         np.testing.assert_allclose(obs["achieved_goal"][:3], firsts[seed % 2], atol=1e-3)
         np.testing.assert_allclose(env.unwrapped._observe()["bottle_pos"], bottles[seed % 2], atol=1e-3)
         np.testing.assert_array_equal(obs["desired_goal"], 0.0)
     fresh = gym.make("GazeGoal-OpenCap", goals="none")
-    obs, _ = fresh.reset(seed=1)
+    obs, info = fresh.reset(seed=1)
     assert np.linalg.norm(fresh.unwrapped._observe()["bottle_pos"] - bottles[1]) > 1e-3
+    assert "demo" not in info, "a fresh placement is no demo's"
+    demo_goals = gym.make("GazeGoal-OpenCap", goals="oracle", goal_source="demo", dataset=str(segmented),
+                          demos=["demo_0", "demo_1"])
+    assert [demo_goals.reset(seed=seed)[1]["demo"] for seed in (1, 0)] == ["demo_1", "demo_0"]
 
 
 def test_gym_make_takes_a_goal_spec_or_its_fields_as_keywords(segmented):

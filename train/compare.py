@@ -49,12 +49,10 @@ from gazegoal.files import write_csv
 from gazegoal.envs.placements import TRAIN, region
 from gazegoal.envs.tasks import task_class
 from gazegoal.envs.recorder import check_local_workers
-from gazegoal.episodes import usable_demos
 from gazegoal.pipeline import segment_dataset
 from gazegoal.plots import result_bars
 from gazegoal.segment import SegmenterConfig
 from gazegoal.study import COPIED, GROUPS, PERTURBATIONS, SEEDS, SEGMENTER_VARIANTS, SETTINGS, key, setting_summary, write_run
-from gazegoal.wrappers import DemoOrder
 from gazegoal.training import TrainConfig, run
 from gazegoal.training.config import RAY_ADDRESSES, add_fields, arg, build, region_test_dataset
 from gazegoal.training.cluster import connect
@@ -197,20 +195,23 @@ def main(argv: list[str] | None = None) -> int:
 def export_episodes(results: Path, setting: str, config: TrainConfig, metrics: dict) -> Path:
     """A run's evaluated episodes in ``config``'s region as the study's rows (:mod:`gazegoal.study`).
     An episode's initial state is named by its placement's seed: the collection seed of the demo the
-    environment started from with demo goals (of the demos its goal source uses, in its order), the
-    episode's reset seed with learned ones (a fresh placement)."""
+    environment started from with demo goals (the episode row names it), the episode's reset seed
+    with learned ones (a fresh placement)."""
     run_dir = run_folder(config, metrics["data"], metrics["segmentation"])
-    with open(evaluation_folder(config, run_dir, metrics.get("test")) / "episodes.csv", newline="") as fh:
+    path = evaluation_folder(config, run_dir, metrics.get("test")) / "episodes.csv"
+    with open(path, newline="") as fh:
         episodes = list(csv.DictReader(fh))
-    placement = lambda seed: seed  # noqa: E731
+    placement = lambda episode: int(episode["seed"])  # noqa: E731
     if config.goal_source == "demo":
-        where = eval_env_kwargs(config, *split(Path(config.dataset), config.valid_fraction))
-        seeds = demo_seeds(Path(where["dataset"]))
-        evaluated = [seeds[name] for name in usable_demos(where["dataset"], config.goals, names=where["demos"])[0]]
-        placement = lambda seed: evaluated[DemoOrder(len(evaluated)).pick(seed)]  # noqa: E731
+        if any(not e.get("demo") for e in episodes):
+            raise ValueError(f"{path}: its episodes do not name the demo they started from (an evaluation made "
+                             "before they did); remove the folder and run again to evaluate it anew")
+        where = eval_env_kwargs(config, *split(Path(config.dataset), config.valid_fraction))["dataset"]
+        seeds = demo_seeds(Path(where))
+        placement = lambda episode: seeds[episode["demo"]]  # noqa: E731
     distance = region(task_class(config.task), config.eval_region).distance
     rows = [{"task": config.task, "setting": setting, "goal_source": config.goal_source, "seed": config.seed,
-             "episode": e["episode"], "initial_state": placement(int(e["seed"])), "success": e["success"],
+             "episode": e["episode"], "initial_state": placement(e), "success": e["success"],
              "subtasks_done": e["progress"], "steps": e["length"], "region": config.eval_region,
              "distance": f"{distance:g}", "start_subtask": 0} for e in episodes]
     log = json.loads((run_dir / "train_log.json").read_text())

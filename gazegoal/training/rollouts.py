@@ -71,9 +71,10 @@ def play(env: gym.Env, act: Actor, seed: int, episode: int, frames: list | None 
          steps: list | None = None) -> dict:
     """Episode ``episode`` of ``act`` in ``env``, the policy seeing one observation at a time: its
     index, reset seed, success, sub-tasks done in the physics (``progress``), sub-goals reached and
-    length; the rendered frames appended to ``frames`` and the ``(obs, info)`` of the reset and of
-    every step to ``steps``, when given."""
+    length; the demo it started from (``demo``, empty for fresh placements); the rendered frames
+    appended to ``frames`` and the ``(obs, info)`` of the reset and of every step to ``steps``, when given."""
     obs, info = env.reset(seed=episode_seed(seed, episode))
+    demo = info.get("demo", "")
     act.reset()
     if frames is not None:
         frames.append(env.render())
@@ -88,7 +89,8 @@ def play(env: gym.Env, act: Actor, seed: int, episode: int, frames: list | None 
             steps.append((obs, info))
         length, done = length + 1, terminated or truncated
     return {"episode": episode, "seed": episode_seed(seed, episode), "success": bool(info["success"]),
-            "progress": int(info["progress"]), "subgoals": int(info["subgoals_reached"]), "length": length}
+            "progress": int(info["progress"]), "subgoals": int(info["subgoals_reached"]), "length": length,
+            "demo": demo}
 
 
 def evaluate(task: str, env_kwargs: dict, act: Actor, episodes: int, workers: int, seed: int = 0,
