@@ -60,10 +60,27 @@ def region_test_dataset(test_dataset: str, region: str) -> str:
     return str(path.with_name(f"{path.stem}-{region}{path.suffix}"))
 
 
-def arg(default, help: str, const=None):
-    """A configuration field: its default and its help text (``const``: the value of the flag given
-    without one)."""
-    return field(default=default, metadata={"help": help, "const": const})
+class Role:
+    """What a TrainConfig field is to a run: gazegoal.training.runs names runs and evaluations by it."""
+
+    POLICY = "policy"  # shapes the policy: the run's name
+    DATA = "data"  # shapes the policy through the demos alone, which the run's data fingerprint covers
+    ROLLOUTS = "rollouts"  # changes the rollouts: the evaluation's name, the run's when rollouts choose its checkpoint
+    EVALUATION = "evaluation"  # changes the evaluation alone: its name
+    BUDGET = "selection budget"  # how much the rollout selection runs: the run's name under --select rollouts alone
+    TEST_SET = "test set"  # which test set: its fingerprint names the evaluations that run on it
+    IGNORED = "ignored"  # changes neither the policy nor its rollouts
+
+
+def arg(default, help: str, const=None, role: str = Role.POLICY, added=MISSING):
+    """A configuration field: its default, its help text (``const``: the value of the flag given
+    without one), its :class:`Role` in a run (TrainConfig's fields) and, for a field added after
+    runs were first named, the value those runs had (``added``): the field enters a name only away
+    from it, so a run made before the field existed keeps its name."""
+    metadata = {"help": help, "const": const, "role": role}
+    if added is not MISSING:
+        metadata["added"] = added
+    return field(default=default, metadata=metadata)
 
 
 def flag(name: str) -> str:
@@ -77,56 +94,65 @@ class TrainConfig:
     goals: str = arg("gaze", f"goal scheme: {' | '.join(SCHEMES)}")
     horizon: int = arg(DEFAULT_HORIZON, "sub-goal horizon of the fixed scheme, in steps")
     task: str = arg("OpenCap", f"task: {' | '.join(TASKS)}")
-    dataset: str = arg("", "HDF5 dataset; default data/<task>-<demos>.hdf5 (collected when missing)")
-    demos: int = arg(200, "demos to collect when the dataset does not exist")
-    action_noise: float = arg(0.1, "DART noise of that collection (the labels stay the expert's)")
+    dataset: str = arg("", "HDF5 dataset; default data/<task>-<demos>.hdf5 (collected when missing)", role=Role.DATA)
+    demos: int = arg(200, "demos to collect when the dataset does not exist", role=Role.DATA)
+    action_noise: float = arg(0.1, "DART noise of that collection (the labels stay the expert's)", role=Role.DATA)
     goal_source: str = arg("learned", "where sub-goals come from at test time: demo (held-out demos) | "
                                       "learned (a predictor fitted on the training demos) | learned-windows (learned, a "
-                                      "fixed horizon given one map per window index: hypotheses.md E2)")
-    goal_slack: int = arg(DEFAULT_SLACK, "steps a rollout may spend past a sub-goal's segment length before the next")
+                                      "fixed horizon given one map per window index: hypotheses.md E2)",
+                           role=Role.EVALUATION)
+    goal_slack: int = arg(DEFAULT_SLACK, "steps a rollout may spend past a sub-goal's segment length before the next",
+                          role=Role.ROLLOUTS)
     seed: int = arg(0, "training seed (also the first episode seed of the evaluation)")
     epochs: int = arg(100, "training epochs (--select chooses the one kept)")
     select: str = arg("rollouts", "how the kept epoch is chosen: rollouts (most successes, then most sub-tasks done, "
-                                  "on the validation demos' initial states) | nll (lowest validation NLL, robomimic's)")
-    select_every: int = arg(20, "epochs between selection rollouts (the last epoch is always checked)")
-    select_episodes: int = arg(10, "selection rollouts per check, at most one per validation demo")
+                                  "on the validation demos' initial states) | nll (lowest validation NLL, robomimic's)",
+                      added="nll")
+    select_every: int = arg(20, "epochs between selection rollouts (the last epoch is always checked)",
+                            role=Role.BUDGET)
+    select_episodes: int = arg(10, "selection rollouts per check, at most one per validation demo", role=Role.BUDGET)
     batch_size: int = arg(256, "minibatch size")
     lr: float = arg(1e-3, "Adam learning rate")
-    lr_schedule: str = arg("cosine", "learning rate over the epochs: cosine (decayed to 0 at the last) | constant")
+    lr_schedule: str = arg("cosine", "learning rate over the epochs: cosine (decayed to 0 at the last) | constant",
+                           added="constant")
     ema: float = arg(0.999, "decay per minibatch of an exponential moving average of the weights, which is what is "
-                          "validated, selected and kept (Diffusion Policy's); 0: the raw weights")
+                          "validated, selected and kept (Diffusion Policy's); 0: the raw weights", added=0.0)
     chunk: int = arg(10, "actions predicted per step (ACT's action chunks); rollouts average their overlap; "
-                               "1: a policy SB3 can fine-tune on the env as it is")
-    goal_noise: float = arg(0.5, "std of Gaussian noise added to training goals, in the goals' own stds")
+                               "1: a policy SB3 can fine-tune on the env as it is", added=1)
+    goal_noise: float = arg(0.5, "std of Gaussian noise added to training goals, in the goals' own stds", added=0.0)
     valid_fraction: float = arg(VALID_FRACTION, "fraction of the dataset's demos held out for validation and demo goals")
-    eval_episodes: int = arg(50, "evaluation rollouts (0: train only)")
+    eval_episodes: int = arg(50, "evaluation rollouts (0: train only)", role=Role.EVALUATION)
     eval_placements: str = arg(TRAIN, "comma-separated placement regions the policy is evaluated in, each into its own "
                                       "evaluation folder: train (the training ranges) or another of the task's regions "
                                       f"(gazegoal.envs.placements: {', '.join(r.name for r in REGIONS if r.kind != TRAIN)});"
                                       " fresh placements from the region for learned goals, demo goals from that region's "
-                                      "test set (--test-dataset's name with -<region>, collected when missing)")
+                                      "test set (--test-dataset's name with -<region>, collected when missing)",
+                               role=Role.EVALUATION, added=TRAIN)
     test_demos: int = arg(50, "demos of the test set that demo goals are evaluated on with --select rollouts (the "
-                              "validation demos chose the checkpoint) or outside the training region")
+                              "validation demos chose the checkpoint) or outside the training region",
+                          role=Role.TEST_SET)
     test_dataset: str = arg("", "that test set; default data/<task>-test-<test-demos>.hdf5, collected from seed "
-                                f"{TEST_SEED} when missing")
-    max_steps: int = arg(0, "episode step limit; 0: the task's registered limit")
+                                f"{TEST_SEED} when missing", role=Role.TEST_SET)
+    max_steps: int = arg(0, "episode step limit; 0: the task's registered limit", role=Role.ROLLOUTS)
     control_loop: str = arg(DEFAULT_LOOP, "physics substeps: lean (robosuite's torques bit for bit) | "
-                                          "fast (compiled, equal to rounding) | stock (robosuite's loop)")
-    workers: int = arg(2, "processes for collection and evaluation")
-    binary_gripper: bool = arg(True, "threshold the cloned gripper command at 0 (the demos' are +-1)")
+                                          "fast (compiled, equal to rounding) | stock (robosuite's loop)",
+                            role=Role.ROLLOUTS, added="lean")
+    workers: int = arg(2, "processes for collection and evaluation", role=Role.IGNORED)
+    binary_gripper: bool = arg(True, "threshold the cloned gripper command at 0 (the demos' are +-1)",
+                               role=Role.ROLLOUTS)
     goal_images: str = arg("none", f"the goal frame's image as an extra input: none | {' | '.join(GOAL_IMAGES)}")
     clip_pretrained: str = arg(DEFAULT_PRETRAINED, "open_clip tag or checkpoint for --goal-images clip (none: random "
                                                    "weights)")
     image_size: str = arg("96x54", "WxH rendered when --goal-images needs frames and the dataset has none")
-    videos: int = arg(0, "GIFs of the first N evaluation episodes (head camera)")
+    videos: int = arg(0, "GIFs of the first N evaluation episodes (head camera)", role=Role.IGNORED)
     rerun: int = arg(0, "Rerun recordings (.rrd) of the first N evaluation episodes: the current sub-goal, its "
-                        "switches, progress and outcome per step (needs the view extra)")
-    tensorboard: bool = arg(False, "log the losses to <run>/tb (needs the tensorboard package)")
-    out: str = arg("runs", "folder of the run folders")
+                        "switches, progress and outcome per step (needs the view extra)", role=Role.IGNORED)
+    tensorboard: bool = arg(False, "log the losses to <run>/tb (needs the tensorboard package)", role=Role.IGNORED)
+    out: str = arg("runs", "folder of the run folders", role=Role.IGNORED)
     ray: str = arg("", "evaluate in chunks on Ray: --ray (a local instance) or --ray ADDRESS (a cluster: "
-                       f"{', '.join(RAY_ADDRESSES)}); the same episodes as without", const="local")
-    verbose: bool = arg(False, "also progress notes and robosuite's warnings on stderr")
-    debug: bool = arg(False, "an error's full traceback instead of its one line")
+                       f"{', '.join(RAY_ADDRESSES)}); the same episodes as without", const="local", role=Role.IGNORED)
+    verbose: bool = arg(False, "also progress notes and robosuite's warnings on stderr", role=Role.IGNORED)
+    debug: bool = arg(False, "an error's full traceback instead of its one line", role=Role.IGNORED)
 
     def __post_init__(self):
         self.dataset = self.dataset or default_dataset(self.task, self.demos)

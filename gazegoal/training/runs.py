@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict
+from dataclasses import asdict, fields
 from importlib.metadata import version
 from pathlib import Path
 
@@ -23,25 +23,25 @@ from gazegoal.dataset import open_dataset
 from gazegoal.envs.placements import TRAIN
 from gazegoal.machine import numerics
 
-from .config import TrainConfig
+from .config import Role, TrainConfig
+
+
+def _with(*roles: str) -> tuple[str, ...]:
+    """TrainConfig's fields of these roles (each field says its own where it is defined)."""
+    return tuple(f.name for f in fields(TrainConfig) if f.metadata["role"] in roles)
+
 
 # fields that change the rollouts but not the policy: an evaluation of its own in the run's folder
-EVALUATION = ("goal_source", "goal_slack", "eval_episodes", "max_steps", "binary_gripper", "control_loop",
-              "eval_placements")
+EVALUATION = _with(Role.ROLLOUTS, Role.EVALUATION)
 # ... of which these shape the policy too when rollouts choose its checkpoint (--select rollouts)
-SELECTION = ("goal_slack", "max_steps", "binary_gripper", "control_loop")
-# fields of checkpoint selection by rollouts, unused by --select nll
-SELECTION_BUDGET = ("select_every", "select_episodes")
-# fields that change neither the policy nor its rollouts
-IRRELEVANT = ("workers", "videos", "rerun", "tensorboard", "out", "ray", "verbose", "debug")
-# those, and fields that change the policy only through the demos (which the data fingerprint covers),
-# and the test set (whose fingerprint names the evaluations on it)
-UNUSED = IRRELEVANT + ("dataset", "demos", "action_noise", "test_demos", "test_dataset")
-# fields added after runs were first named enter a name only away from these values, so a run made
-# before the field existed keeps its name. Each is the value those runs had: "lean" is bit for bit
-# the stock loop they ran with, whatever the default loop becomes.
-ADDED = {"chunk": 1, "goal_noise": 0.0, "control_loop": "lean", "select": "nll", "lr_schedule": "constant", "ema": 0.0,
-         "eval_placements": TRAIN}
+SELECTION = _with(Role.ROLLOUTS)
+SELECTION_BUDGET = _with(Role.BUDGET)
+IRRELEVANT = _with(Role.IGNORED)
+# those, and the fields the data fingerprint and the test set's fingerprint cover
+UNUSED = _with(Role.IGNORED, Role.DATA, Role.TEST_SET)
+# fields added after runs were first named: the value those runs had ("lean" is bit for bit the stock
+# loop they ran with, whatever the default loop becomes)
+ADDED = {f.name: f.metadata["added"] for f in fields(TrainConfig) if "added" in f.metadata}
 
 
 def _named(config: TrainConfig, names) -> dict:
