@@ -14,6 +14,7 @@ from .experiments import (ABLATIONS, POSITION_ONLY, SWEEP_THETA_POS, SWEEP_WINDO
 from .features import DEFAULT_ENCODER, DEFAULT_PRETRAINED, ENCODERS
 from .dataset import IMAGE_SIZE
 from .envs.placements import TRAIN
+from .envs.tasks import TASKS
 from .files import write_csv, write_json
 from .metrics import TOLERANCE
 from .segment import BLINKS, SegmenterConfig
@@ -182,20 +183,21 @@ def _add_scoring_flags(p):
 
 
 def _add_method_flags(p, defaults, switches=True):
-    p.add_argument("--window", type=int, default=defaults["window"])
-    p.add_argument("--theta-pos", type=float, default=defaults["theta_pos"])
-    p.add_argument("--theta-feat", type=float, default=defaults["theta_feat"])
-    p.add_argument("--crop", type=int, default=defaults["crop"])
-    p.add_argument("--min-seg", type=int, default=None, help="default round(1.5 * window)")
-    p.add_argument("--blinks", choices=BLINKS, default=defaults["blinks"],
-                   help="missing gaze samples: left out of each median window, or the last valid one held")
+    """The segmenter's flags, each with the help its SegmenterConfig field gives."""
+    helps = {f.name: f.metadata["help"] for f in fields(SegmenterConfig) if "help" in f.metadata}
+    p.add_argument("--window", type=int, default=defaults["window"], help=helps["window"])
+    p.add_argument("--theta-pos", type=float, default=defaults["theta_pos"], help=helps["theta_pos"])
+    p.add_argument("--theta-feat", type=float, default=defaults["theta_feat"], help=helps["theta_feat"])
+    p.add_argument("--crop", type=int, default=defaults["crop"], help=helps["crop"])
+    p.add_argument("--min-seg", type=int, default=None, help=helps["min_seg"])
+    p.add_argument("--blinks", choices=BLINKS, default=defaults["blinks"], help=helps["blinks"])
     p.add_argument("--encoder", choices=ENCODERS, default=DEFAULT_ENCODER,
                    help="gaze-crop features: the paper's CLIP, or an ImageNet EfficientNet-Lite0 with weights from PyPI")
     p.add_argument("--clip-pretrained", default=DEFAULT_PRETRAINED, help="open_clip tag, checkpoint path or 'none'")
     if switches:
-        p.add_argument("--no-pos", action="store_true")
-        p.add_argument("--no-feat", action="store_true")
-        p.add_argument("--no-refine", action="store_true")
+        p.add_argument("--no-pos", action="store_true", help=helps["use_pos"])
+        p.add_argument("--no-feat", action="store_true", help=helps["use_feat"])
+        p.add_argument("--no-refine", action="store_true", help=helps["refine"])
 
 
 def _int_list(text: str) -> tuple[int, ...]:
@@ -213,11 +215,11 @@ def _float_list(text: str) -> tuple[float, ...]:
 
 
 def _add_collect(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--task", default="OpenCap")
-    p.add_argument("--demos", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--task", default="OpenCap", help=f"task: {' | '.join(TASKS)}")
+    p.add_argument("--demos", type=int, default=10, help="successful demos to record")
+    p.add_argument("--seed", type=int, default=0, help="the collection's seed (one per attempt follows from it)")
     p.add_argument("--out", required=True, help="output .hdf5 path")
-    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--workers", type=int, default=1, help="processes collecting attempts, at most one per core")
     group = p.add_mutually_exclusive_group()
     group.add_argument("--images", default=IMAGE_SIZE_FLAG, help="stereo image size WxH")
     group.add_argument("--no-images", action="store_true", help="record states only (render later)")
@@ -256,7 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_collect(sub.add_parser("collect", parents=[common], help="record expert demonstrations with gaze in simulation"))
     p = sub.add_parser("render", parents=[common], help="add stereo images to a dataset by replaying its states")
     p.add_argument("dataset")
-    p.add_argument("--images", default=IMAGE_SIZE_FLAG)
+    p.add_argument("--images", default=IMAGE_SIZE_FLAG, help="size WxH of the rendered stereo images")
     p.set_defaults(func=_render)
 
     defaults = {f.name: f.default for f in fields(SegmenterConfig)}
@@ -300,7 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--demo", type=int, default=0, help="demo index")
     _add_method_flags(p, defaults)
     p.add_argument("--strip", action="store_true", help="also the frame strip with gaze crops (needs images)")
-    p.add_argument("--out", default="figures")
+    p.add_argument("--out", default="figures", help="folder for the PNG figures")
     p.set_defaults(func=_plot)
 
     _add_view(sub.add_parser("view", parents=[common], help="demos as a Rerun recording: gaze, scores, boundaries, "

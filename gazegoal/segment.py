@@ -58,18 +58,20 @@ class SegmenterConfig:
         ValueError: window: expected an integer >= 1, got 0
     """
 
-    window: int = 20
-    theta_pos: float = 50.0
-    theta_feat: float = 0.04
-    crop: int = 256
-    min_seg: int | None = None  # None: round(1.5 * window)
-    use_pos: bool = True
-    use_feat: bool = True
-    refine: bool = True
+    window: int = field(default=20, metadata={"help": "median-filter window of the gaze, in steps (the paper's w)"})
+    theta_pos: float = field(default=50.0, metadata={"help": "threshold of the gaze-position change score"})
+    theta_feat: float = field(default=0.04, metadata={"help": "threshold of the gaze-crop feature change score"})
+    crop: int = field(default=256, metadata={"help": "side of the gaze crop, in pixels of the nominal frame"})
+    min_seg: int | None = field(default=None,
+                                metadata={"help": "shortest segment, in steps; default round(1.5 * window)"})
+    use_pos: bool = field(default=True, metadata={"help": "without the gaze-position score"})
+    use_feat: bool = field(default=True, metadata={"help": "without the gaze-crop features (position only)"})
+    refine: bool = field(default=True, metadata={"help": "without the thresholds' refinement towards the majority"})
     max_iter: int = 500
     step: float = 0.01  # fraction of the default thresholds per refinement iteration
     window_mode: str = "released"  # or "paper" (Eq. 3: [t - w/2, t + w/2])
-    blinks: str = "hold"  # missing samples: "hold" (the last valid one) or "ignore" (left out of each window)
+    blinks: str = field(default="hold", metadata={"help": "missing gaze samples: left out of each median window "
+                                                          "(ignore), or the last valid one held (hold)"})
     scale_theta_pos: bool = True
 
     def __post_init__(self):

@@ -385,3 +385,17 @@ def test_a_new_field_at_its_old_behaviour_leaves_the_stored_parameters_unchanged
     assert SegmenterConfig().to_dict()["blinks"] == "hold"
     for config in (SegmenterConfig(blinks="ignore", window=5), SegmenterConfig()):
         assert SegmenterConfig.from_dict(config.to_dict()) == config
+
+
+def test_every_flag_of_the_command_has_help():
+    """Every flag of every ``gazegoal`` command says what it sets (the segmenter's from its
+    SegmenterConfig field, as training's come from TrainConfig's)."""
+    import argparse
+
+    from gazegoal.cli import build_parser
+
+    commands = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)).choices
+    for name, command in commands.items():
+        for action in command._actions:
+            if action.option_strings and action.dest != "help":
+                assert action.help, f"gazegoal {name} {action.option_strings[0]} has no help"
