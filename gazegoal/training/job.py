@@ -41,6 +41,12 @@ from .runs import data_digest, evaluation_folder, machine, run_folder
 from .selection import RolloutSelection, selection_env_kwargs
 
 
+# an evaluation's episodes.csv: the columns as they were added, each after those of older files,
+# which their readers know (the region's since 2026-12-23, then the start demo's)
+EPISODE_COLUMNS = ("episode", "seed", "success", "progress", "subgoals", "length", "region", "distance",
+                   "distance_unit", "demo")
+
+
 @dataclass(frozen=True)
 class Stages:
     """What :func:`prepare` made ready for a run: its dataset, segmentation, split and folder."""
@@ -212,10 +218,9 @@ def evaluate_run(evaluation: Evaluation, stages: Stages, act: Actor, env_kwargs:
     else:
         results = evaluate(config.task, env_kwargs, act, config.eval_episodes, config.workers, config.seed)
     where = region(task_class(config.task), config.eval_region)
-    # after the columns of evaluations made before regions, which readers of those files know
     located = {"region": where.name, "distance": where.distance, "distance_unit": where.unit}
     results = [r | located for r in results]
-    write_csv(evaluation.folder / "episodes.csv", results)
+    write_csv(evaluation.folder / "episodes.csv", results, EPISODE_COLUMNS)
     successes = sum(r["success"] for r in results)
     low, high = wilson(successes, len(results))
     metrics = {
