@@ -62,8 +62,8 @@ def success_by_region(rows: list[dict], task: str, goal_source: str, setting: st
         wins = sum(sum(episodes.values()) for episodes in per_seed.values())
         n = sum(len(episodes) for episodes in per_seed.values())
         distance = next(r["distance"] for r in rows if r["region"] == name and r["task"] == task)
-        out.append({"region": name, "distance": distance, "success": wins, "episodes": n,
-                    "low": wilson(wins, n)[0], "high": wilson(wins, n)[1]})
+        low, high = wilson(wins, n)
+        out.append({"region": name, "distance": distance, "success": wins, "episodes": n, "low": low, "high": high})
     return sorted(out, key=lambda r: (r["region"] != TRAIN, r["distance"], r["region"]))
 
 
