@@ -2,9 +2,10 @@
 placement regions it may use, each setting's success by region, and the paired comparisons G1
 and G2 with the study's verdict rule.
 
-A region is used only where the scripted expert succeeds on at least :data:`USABLE` of
-:data:`FULL` seeds (train/expert_regions.py measures it), so that a policy's failures there are
-its own. Per task and goal source, in each used outside region:
+A region is used only where the scripted expert, over :data:`FULL` seeds (train/expert_regions.py),
+fails on at most :data:`MARGIN` more seeds than in the training region, so that a policy's failures
+there are its own rather than the scene's (docs/hypotheses.md, the expert rule as changed on
+2026-12-23, before any policy ran outside). Per task and goal source, in each used outside region:
 
 * **G1**: gaze - none, paired by training seed and initial state;
 * **G2**: seed s's (gaze - none) outside minus its (gaze - none) in the training region: whether
@@ -15,7 +16,7 @@ against :data:`~gazegoal.intervals.ALPHA`, as the first study does. G3, G4 and R
 have not been made (the fixed horizon chosen under each goal source, the relative goal input,
 mid-task starts).
 
->>> expert_verdict(96, 100), expert_verdict(89, 95), expert_verdict(40, 40)
+>>> expert_verdict(91, 100, 95, 100), expert_verdict(89, 100, 95, 100), expert_verdict(40, 40, 40, 40)
 ('yes', 'no', 'open (40 of 100 seeds)')
 """
 
@@ -30,26 +31,40 @@ from gazegoal.intervals import ALPHA, Interval, holm, seed_interval, verdict
 from gazegoal.metrics import wilson
 from gazegoal.study import paired, successes
 
-USABLE, FULL = 0.95, 100  # a region is used where the expert succeeds on >= 95 % of 100 seeds
+MARGIN, FULL = 5, 100  # a region is used where the expert fails on at most 5 more of 100 seeds than in training
 SEEDS = {"OpenCap": 5, "WrapCandy": 5, "MoveFlask": 3}  # the design's training seeds per task
 HYPOTHESES = {"G1": "gaze - none outside", "G2": "(gaze - none) outside - (gaze - none) in training"}
 
 
-def expert_verdict(successes_: int, seeds: int) -> str:
-    """Whether the study may use a region the expert succeeded in ``successes_`` of ``seeds`` times:
-    yes once :data:`FULL` seeds have run, no as soon as more have failed than :data:`USABLE` allows."""
-    if seeds - successes_ > (1 - USABLE) * FULL:
+def expert_verdict(successes_: int, seeds: int, train_successes: int, train_seeds: int) -> str:
+    """Whether the study may use a region the expert succeeded in ``successes_`` of ``seeds`` times,
+    against ``train_successes`` of ``train_seeds`` in the training region: yes once both have run
+    :data:`FULL` seeds, no as soon as the region has failed more than :data:`MARGIN` seeds beyond
+    the most the training region can still fail."""
+    train_failures_at_most = train_seeds - train_successes + FULL - train_seeds
+    if seeds - successes_ > train_failures_at_most + MARGIN:
         return "no"
-    return "yes" if seeds >= FULL else f"open ({seeds} of {FULL} seeds)"
+    if seeds >= FULL and train_seeds >= FULL:
+        return "yes" if (seeds - successes_) - (train_seeds - train_successes) <= MARGIN else "no"
+    return f"open ({min(seeds, train_seeds)} of {FULL} seeds)"
+
+
+def expert_counts(expert_rows: list[dict], task: str) -> dict[str, tuple[int, int]]:
+    """Per region of ``task`` (rows of train/expert_regions.py's file): the expert's successes and seeds."""
+    counts: dict[str, list[int]] = {}
+    for row in expert_rows:
+        if row["task"] == task:
+            counts.setdefault(row["region"], []).append(int(row["success"]))
+    return {name: (sum(wins), len(wins)) for name, wins in counts.items()}
 
 
 def usable_regions(expert_rows: list[dict], task: str) -> list[str]:
-    """The outside regions of ``task`` the expert rule admits (rows of train/expert_regions.py's file)."""
-    counts: dict[str, list[int]] = {}
-    for row in expert_rows:
-        if row["task"] == task and row["region"] != TRAIN:
-            counts.setdefault(row["region"], []).append(int(row["success"]))
-    return [name for name, wins in counts.items() if expert_verdict(sum(wins), len(wins)) == "yes"]
+    """The outside regions of ``task`` the expert rule admits."""
+    counts = expert_counts(expert_rows, task)
+    if TRAIN not in counts:
+        return []
+    return [name for name, (wins, n) in counts.items()
+            if name != TRAIN and expert_verdict(wins, n, *counts[TRAIN]) == "yes"]
 
 
 def success_by_region(rows: list[dict], task: str, goal_source: str, setting: str) -> list[dict]:

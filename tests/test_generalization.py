@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gazegoal.generalization import comparisons, drop, usable_regions
+from gazegoal.generalization import comparisons, drop, expert_verdict, usable_regions
 from gazegoal.study import load_episode_rows, write_run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,6 +59,18 @@ def test_g1_and_g2_in_the_regions_the_expert_masters(tmp_path):
     assert np.isclose(none_drop.mean - gaze_drop.mean, g2.interval.mean), "G2 is the difference of the drops"
     (even,) = [c for c in comparisons(rows, "OpenCap", "demo", ["arms-6cm"]) if c.hypothesis == "G1"]
     assert even.verdict == "undetermined"
+
+
+def test_the_expert_rule_reads_each_region_against_the_training_region():
+    """An expert that fails 5 of 100 in training may fail 10 outside, not 11; an expert that masters
+    training may fail 5, not 6; and a region is refused early once no training rate can save it."""
+    rows = [{"task": "OpenCap", "region": region, "seed": s, "success": int(s >= failures)}
+            for region, failures in (("train", 5), ("y-2cm", 10), ("y-4cm", 11)) for s in range(100)]
+    assert usable_regions(rows, "OpenCap") == ["y-2cm"]
+    assert [expert_verdict(95, 100, 100, 100), expert_verdict(94, 100, 100, 100)] == ["yes", "no"]
+    assert expert_verdict(80, 100, 95, 95) == "no", "20 failures where training, 5 seeds left, can fail at most 5"
+    assert expert_verdict(40, 50, 50, 50) == "open (50 of 100 seeds)"
+    assert usable_regions([r for r in rows if r["region"] != "train"], "OpenCap") == [], "no reference, no region"
 
 
 def test_report_writes_the_generalisation_page_beside_the_study(tmp_path):

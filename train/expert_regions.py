@@ -9,8 +9,8 @@ operator's eyes from the seed, DART noise as bc.py collects its data). Each epis
 to --results as it ends (task, region, distance, unit, seed, action_noise, success, steps); rows
 already there are skipped, so an interrupted run resumes. At the end it prints per task and region
 the expert's success with its 95 % Wilson interval and writes that table beside the results. The
-study uses a region only where the expert succeeds on at least 95 % of 100 seeds
-(docs/hypotheses.md), so that a policy's failures there are its own.
+study uses a region only where the expert fails on at most 5 more of the 100 seeds than in the
+training region (docs/hypotheses.md), so that a policy's failures there are its own.
 """
 
 from __future__ import annotations
@@ -23,9 +23,9 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import gazegoal  # noqa: F401  (first: it pins numpy's numerics, as a collection runs)
-from gazegoal.envs.placements import regions
+from gazegoal.envs.placements import TRAIN, regions
 from gazegoal.envs.tasks import TASKS, task_class
-from gazegoal.generalization import FULL, USABLE, expert_verdict
+from gazegoal.generalization import FULL, MARGIN, expert_counts, expert_verdict
 from gazegoal.metrics import wilson
 
 FIELDS = ("task", "region", "distance", "unit", "seed", "action_noise", "success", "steps")
@@ -102,18 +102,20 @@ def read(path: Path) -> list[dict]:
 
 def table(rows: list[dict]) -> str:
     """Per task and region: the expert's success, its Wilson interval, and whether the study may use
-    the region: yes or no once FULL seeds have run (no as soon as more fail than USABLE allows)."""
+    the region: yes or no once FULL seeds have run in it and in the training region (no as soon as
+    it has failed more than MARGIN seeds beyond what the training region can)."""
     groups: dict[tuple, list[dict]] = {}
     for row in rows:
         group = (row["task"], row["region"], row["distance"], row["unit"], row["action_noise"])
         groups.setdefault(group, []).append(row)
     lines = [f"| task | region | distance | DART noise | expert success | 95 % Wilson interval "
-             f"| usable (>= {USABLE:.0%} of {FULL}) |",
+             f"| usable (at most {MARGIN} of {FULL} seeds more failed than in train) |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     for (task, name, distance, unit, noise), members in groups.items():
         k, n = sum(int(r["success"]) for r in members), len(members)
         low, high = wilson(k, n)
-        verdict = expert_verdict(k, n)
+        train = expert_counts([r for r in rows if r["action_noise"] == noise], task).get(TRAIN)
+        verdict = "reference" if name == TRAIN else expert_verdict(k, n, *train) if train else "open (no train rows)"
         lines.append(f"| {task} | {name} | {f'{float(distance):g} {unit}'.strip()} | {noise} | {k}/{n} ({k / n:.0%}) | "
                      f"{low:.2f} to {high:.2f} | {verdict} |")
     return "\n".join(lines)
