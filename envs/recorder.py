@@ -28,10 +28,10 @@ import numpy as np
 import robosuite
 from tqdm import tqdm
 
-from gazegoal.dataset import (IMAGE_KEYS, IMAGE_SIZE, DatasetError, DatasetInUse, demo_keys, open_dataset,
-                              require_demos, write_demo, writing)
-from gazegoal.files import no_room, set_aside
-from gazegoal.machine import numerics, numerics_path, on_pinned_path
+from gazegoal.data.dataset import (IMAGE_KEYS, IMAGE_SIZE, DatasetError, DatasetInUse, demo_keys, open_dataset,
+                                   require_demos, write_demo, writing)
+from gazegoal.data.files import no_room, set_aside
+from gazegoal.data.machine import numerics, numerics_path, on_pinned_path
 
 from .base import CONTROL_FREQ, NOMINAL_FRAME, POSITION_DIMS
 from .control import DEFAULT_LOOP, EXACT_LOOPS
@@ -181,7 +181,7 @@ def _check_resumable(out: Path, meta: dict) -> None:
 
 def _check_numerics(out: Path, path: str) -> None:
     """A dataset continues only under the numerics it was begun under: another path gives other demos
-    from the same seeds (:mod:`gazegoal.machine`). Files from before the attribute are not checked."""
+    from the same seeds (:mod:`gazegoal.data.machine`). Files from before the attribute are not checked."""
     if not out.exists():
         return
     with open_dataset(out) as f:

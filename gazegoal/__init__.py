@@ -25,10 +25,10 @@ made)::
 from importlib import import_module as _import_module
 from importlib import metadata as _metadata
 
-from .machine import pin as _pin
+from .data.machine import pin as _pin
 
 # before numpy, OpenBLAS and torch load (so every import below comes after it): the numerics of
-# every AVX2 machine, gazegoal.machine
+# every AVX2 machine, gazegoal.data.machine
 _pin()
 
 import gymnasium as gym  # noqa: E402
@@ -38,7 +38,7 @@ from .envs.tasks import TASKS  # noqa: E402  (names and step limits only: no rob
 # the public names and the stage each comes from, imported when first used: ``import gazegoal.segment``
 # then loads the segmenter alone (no h5py), a flag or a config no simulator
 _EXPORTS = {
-    "DatasetError": "dataset", "Demo": "dataset", "load_demos": "dataset",
+    "DatasetError": "data.dataset", "Demo": "data.dataset", "load_demos": "data.dataset",
     "SegmenterConfig": "segment", "GazeSegmenter": "segment", "Segmentation": "segment",
     "segment_dataset": "pipeline",
     "SCHEMES": "goals", "GoalSpace": "goals", "GoalSpec": "goals", "Episode": "goals", "load_episodes": "episodes",

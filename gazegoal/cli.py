@@ -12,10 +12,10 @@ from .export import SUBTASK_SOURCES
 from .experiments import (ABLATIONS, POSITION_ONLY, SWEEP_THETA_POS, SWEEP_WINDOWS, ablate, format_table, sweep,
                           write_rows)
 from .features import DEFAULT_ENCODER, DEFAULT_PRETRAINED, ENCODERS
-from .dataset import IMAGE_SIZE
+from .data.dataset import IMAGE_SIZE
 from .envs.placements import TRAIN
 from .envs.tasks import TASKS
-from .files import write_csv, write_json
+from .data.files import write_csv, write_json
 from .metrics import TOLERANCE
 from .segment import BLINKS, SegmenterConfig
 from .view import demo_range
@@ -131,7 +131,7 @@ def _sweep(args) -> int:
 
 
 def _plot(args) -> int:
-    from .dataset import load_demos
+    from .data.dataset import load_demos
     from .metrics import ground_truth
     from .pipeline import compute_features, feature_cache_dir
     from .plots import change_scores, segmentation_strip

@@ -7,7 +7,7 @@ optionally the image goals of its goal frames.
     >>> load_episodes("missing.hdf5", space, "oracle")
     Traceback (most recent call last):
     ...
-    gazegoal.dataset.DatasetError: missing.hdf5: no such dataset
+    gazegoal.data.dataset.DatasetError: missing.hdf5: no such dataset
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .dataset import IMAGE_KEYS, DatasetError, open_dataset, require_demos, segmented
+from .data.dataset import IMAGE_KEYS, DatasetError, open_dataset, require_demos, segmented
 from .goals import DEFAULT_HORIZON, GOAL_IMAGES, Episode, boundaries_from_subtask, check_scheme, goal_frames
 
 

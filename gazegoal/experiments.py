@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .dataset import dataset_task, load_demos
+from .data.dataset import dataset_task, load_demos
 from .features import DEFAULT_ENCODER, DEFAULT_PRETRAINED
-from .files import write_csv
+from .data.files import write_csv
 from .metrics import TOLERANCE, accuracy, ground_truth, is_correct, minority
 from .operators import with_operator
 from .segment import GazeSegmenter, SegmenterConfig

@@ -34,7 +34,7 @@ import h5py
 import numpy as np
 from tqdm import tqdm
 
-from .dataset import IMAGE_KEYS, DatasetError, action_labels, open_dataset, require_demos, segmented
+from .data.dataset import IMAGE_KEYS, DatasetError, action_labels, open_dataset, require_demos, segmented
 from .envs.tasks import TASKS
 
 CODEBASE_VERSION = "v3.0"

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .dataset import Demo, DatasetError, demo_keys, open_dataset
+from .data.dataset import Demo, DatasetError, demo_keys, open_dataset
 
 
 def recorded_operator(f, path: Path):

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .dataset import DatasetError, load_demos, write_boundaries
+from .data.dataset import DatasetError, load_demos, write_boundaries
 from .features import DEFAULT_ENCODER, DEFAULT_PRETRAINED
 from .metrics import TOLERANCE, accuracy, ground_truth, minority
 from .segment import GazeSegmenter, SegmenterConfig, filter_gaze

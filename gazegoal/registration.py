@@ -10,7 +10,7 @@ held-out placements the goal-conditioned schemes are evaluated on).
 
 from __future__ import annotations
 
-from .dataset import IMAGE_SIZE
+from .data.dataset import IMAGE_SIZE
 from .constants import DEFAULT_LOOP
 from .envs.gym_env import TaskEnv
 from .envs.placements import TRAIN

@@ -378,7 +378,7 @@ class GazeSegmenter:
 
     Example: three demos whose gaze dwells on one landmark, then jumps 400 px to the next:
 
-        >>> from gazegoal.dataset import Demo
+        >>> from gazegoal.data.dataset import Demo
         >>> rng = np.random.default_rng(0)
         >>> def demo(name, switch, length=120):
         ...     gaze = np.where(np.arange(length)[:, None] < switch, [300, 360, 300, 360], [700, 360, 700, 360])
@@ -390,7 +390,7 @@ class GazeSegmenter:
         >>> [r.boundaries.tolist() for r in seg.predict(demos)]
         [[0, 50, 120], [0, 60, 120], [0, 55, 120]]
 
-    ``demos`` are :class:`gazegoal.dataset.Demo` (``gaze``, ``frame``); visual features are passed
+    ``demos`` are :class:`gazegoal.data.dataset.Demo` (``gaze``, ``frame``); visual features are passed
     as ``features`` = one (left, right) pair of (T, D) arrays per demo, from any extractor.
     """
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from gazegoal.envs.placements import TRAIN
 from gazegoal.envs.tasks import TASKS
-from gazegoal.files import write_csv
+from gazegoal.data.files import write_csv
 from gazegoal.goals import GOAL_SOURCES
 from gazegoal.metrics import wilson
 

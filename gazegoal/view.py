@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .dataset import IMAGE_KEYS, IMAGE_SIZE, DatasetError, load_demos, open_dataset
+from .data.dataset import IMAGE_KEYS, IMAGE_SIZE, DatasetError, load_demos, open_dataset
 from .goals import goal_indices
 from .metrics import ground_truth
 from .segment import GazeSegmenter, SegmenterConfig

@@ -51,7 +51,7 @@ def assert_rerendered_images_equal_live(path, copy, eye: str) -> None:
     import h5py
     import numpy as np
 
-    from gazegoal.dataset import demo_keys
+    from gazegoal.data.dataset import demo_keys
     from gazegoal.envs.recorder import render_dataset
 
     names = (f"obs/stereo_{eye}_image", f"next_obs/stereo_{eye}_image")
@@ -79,7 +79,7 @@ def assert_robomimic_layout_and_exact_replay(path) -> None:
     import h5py
     import numpy as np
 
-    from gazegoal.dataset import UNFINISHED, demo_keys, split_demos
+    from gazegoal.data.dataset import UNFINISHED, demo_keys, split_demos
     from gazegoal.envs.gym_env import TaskEnv
     from gazegoal.envs.tasks import make_task
 

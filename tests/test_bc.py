@@ -541,7 +541,7 @@ def test_demo_goals_outside_the_training_region_run_on_that_regions_test_set(dat
     """Demo goals in y-4cm (whatever --select) run on a test set collected in y-4cm beside the named
     one, from the test seeds; one that records another region is refused. Learned goals draw their
     placements in the region."""
-    from gazegoal.dataset import DatasetError
+    from gazegoal.data.dataset import DatasetError
     from gazegoal.training import TrainConfig
     from gazegoal.training.config import TEST_SEED
     from gazegoal.training.data import demo_seeds, ensure_segmentation, ensure_test_dataset

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from gazegoal.cli import main
-from gazegoal.dataset import load_demos
+from gazegoal.data.dataset import load_demos
 from gazegoal.envs.recorder import collect
 from gazegoal.operators import with_operator
 

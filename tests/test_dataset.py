@@ -8,7 +8,7 @@ import h5py
 import numpy as np
 import pytest
 
-from gazegoal.dataset import UNFINISHED, DatasetError, demo_keys, load_demos, write_boundaries, write_demo
+from gazegoal.data.dataset import UNFINISHED, DatasetError, demo_keys, load_demos, write_boundaries, write_demo
 from gazegoal.segment import Segmentation
 
 
@@ -76,7 +76,7 @@ def test_import_registers_the_tasks_with_robosuite_without_importing_it():
 
 
 def test_a_second_writer_is_refused_where_hdf5_locking_is_off(dataset, tmp_path):
-    from gazegoal.dataset import writing
+    from gazegoal.data.dataset import writing
 
     path, _ = dataset
     copy = tmp_path / "copy.hdf5"

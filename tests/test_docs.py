@@ -6,8 +6,9 @@ import importlib
 
 import pytest
 
-MODULES = ["gazegoal", "gazegoal.dataset", "gazegoal.segment", "gazegoal.goals", "gazegoal.intervals", "gazegoal.generalization", "gazegoal.episodes", "gazegoal.machine", "gazegoal.wrappers", "gazegoal.envs.tasks",
-           "gazegoal.training.config", "gazegoal.training.actor"]
+MODULES = ["gazegoal", "gazegoal.data.dataset", "gazegoal.segment", "gazegoal.goals", "gazegoal.intervals",
+           "gazegoal.generalization", "gazegoal.episodes", "gazegoal.data.machine", "gazegoal.wrappers",
+           "gazegoal.envs.tasks", "gazegoal.training.config", "gazegoal.training.actor"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -11,7 +11,7 @@ import pytest
 pq = pytest.importorskip("pyarrow.parquet")
 
 from gazegoal.cli import main  # noqa: E402
-from gazegoal.dataset import demo_keys  # noqa: E402
+from gazegoal.data.dataset import demo_keys  # noqa: E402
 
 
 @pytest.fixture(scope="module")

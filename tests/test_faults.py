@@ -13,7 +13,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from gazegoal.dataset import demo_keys
+from gazegoal.data.dataset import demo_keys
 
 DIE_AT = """
 import os, sys

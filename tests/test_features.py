@@ -4,7 +4,7 @@ encoder with the ImageNet weights its package carries."""
 import numpy as np
 import pytest
 
-from gazegoal.dataset import Demo
+from gazegoal.data.dataset import Demo
 from gazegoal.features import ClipFeatures, EfficientNetLiteFeatures, crop_images, make_encoder
 from gazegoal.segment import GazeSegmenter
 

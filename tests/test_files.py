@@ -1,10 +1,10 @@
-"""Atomic writes (gazegoal.files): a write that fails keeps the file it would have replaced."""
+"""Atomic writes (gazegoal.data.files): a write that fails keeps the file it would have replaced."""
 
 import csv
 
 import pytest
 
-from gazegoal.files import no_room, set_aside, write_atomic, write_csv
+from gazegoal.data.files import no_room, set_aside, write_atomic, write_csv
 
 
 def test_a_failed_write_keeps_the_old_file_and_a_finished_one_replaces_it(tmp_path):

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gazegoal.dataset import DatasetError
+from gazegoal.data.dataset import DatasetError
 from gazegoal.pipeline import segment_dataset
 from gazegoal.segment import SegmenterConfig
 

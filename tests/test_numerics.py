@@ -1,4 +1,4 @@
-"""Same seed, same dataset on every x86-64 machine with AVX2 (gazegoal.machine): a collection's
+"""Same seed, same dataset on every x86-64 machine with AVX2 (gazegoal.data.machine): a collection's
 arrays do not depend on the BLAS kernel or the SIMD paths the process that starts it loaded, a
 dataset records the numerics it was made under, and a collection under others refuses to resume
 into it."""
@@ -12,10 +12,10 @@ import h5py
 import numpy as np
 import pytest
 
-from gazegoal.dataset import DatasetError
+from gazegoal.data.dataset import DatasetError
 from gazegoal.envs.recorder import collect
 from gazegoal.envs.tasks import TASKS
-from gazegoal.machine import PINNED, numerics, numerics_path, pinnable
+from gazegoal.data.machine import PINNED, numerics, numerics_path, pinnable
 
 pytestmark = pytest.mark.skipif(not pinnable(), reason="the pinned path needs an x86-64 CPU with AVX2 and FMA")
 
@@ -84,7 +84,7 @@ def test_a_collection_under_other_numerics_refuses_to_resume(here, tmp_path):
 
 
 def test_importing_gazegoal_first_pins_numpy_blas_and_torch():
-    probe = ("import gazegoal, torch; from gazegoal.machine import numerics; "
+    probe = ("import gazegoal, torch; from gazegoal.data.machine import numerics; "
              "print(numerics()['blas'], torch.backends.cpu.get_cpu_capability())")
     run = lambda **env: subprocess.run([sys.executable, "-c", probe], env={**os.environ, **env}, text=True,  # noqa: E731
                                        capture_output=True, check=True).stdout.split()

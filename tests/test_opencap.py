@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from gazegoal.dataset import demo_keys, load_demos
+from gazegoal.data.dataset import demo_keys, load_demos
 from gazegoal.envs.expert import Confirm, Expert, Move, gripper_frame
 from gazegoal.envs.opencap import OpenCap
 from gazegoal.envs.oracle import GazeOracle, operator_profile
 from gazegoal.envs.recorder import collect
-from gazegoal.machine import numerics
+from gazegoal.data.machine import numerics
 from gazegoal.metrics import true_transitions
 from gazegoal.segment import GazeSegmenter
 

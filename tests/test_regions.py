@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from gazegoal.cli import main
-from gazegoal.dataset import DatasetError
+from gazegoal.data.dataset import DatasetError
 from gazegoal.envs.placements import TRAIN, UNITS, region, regions
 from gazegoal.envs.recorder import collect
 from gazegoal.envs.tasks import TASKS, make_task

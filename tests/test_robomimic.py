@@ -14,7 +14,7 @@ pytest.importorskip("robomimic")
 import robomimic.utils.obs_utils as ObsUtils  # noqa: E402
 from robomimic.utils.dataset import SequenceDataset  # noqa: E402
 
-from gazegoal.dataset import demo_keys, split_demos  # noqa: E402
+from gazegoal.data.dataset import demo_keys, split_demos  # noqa: E402
 
 LOW_DIM = ["robot0_eef_pos", "robot1_eef_pos", "bottle_pos", "gaze"]
 

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gazegoal.dataset import Demo
+from gazegoal.data.dataset import Demo
 from gazegoal.segment import (
     BLINKS,
     GazeSegmenter,

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import gazegoal  # noqa: F401  (registers the ids)
-from gazegoal.dataset import demo_keys
+from gazegoal.data.dataset import demo_keys
 from gazegoal.envs.oracle import GazeOracle, operator_profile
 from gazegoal.envs.recorder import collect, run_episode
 from gazegoal.envs.tasks import make_task, task_class

@@ -15,7 +15,7 @@ import pytest
 from conftest import THETA_POS_TWO_DEMOS
 
 from gazegoal.cli import main
-from gazegoal.dataset import IMAGE_KEYS, load_demos
+from gazegoal.data.dataset import IMAGE_KEYS, load_demos
 from gazegoal.envs.base import CONTROL_FREQ
 from gazegoal.metrics import ground_truth
 from gazegoal.segment import GazeSegmenter, SegmenterConfig

@@ -11,7 +11,7 @@ import pytest
 from conftest import THETA_POS_TWO_DEMOS
 
 import gazegoal  # noqa: F401  (registers the ids)
-from gazegoal.dataset import DatasetError
+from gazegoal.data.dataset import DatasetError
 from gazegoal.episodes import load_episodes, usable_demos
 from gazegoal.goals import GoalSpace, GoalSpec, GoalSpecError, boundaries_from_subtask, goal_indices, segment_ends
 from gazegoal.envs.opencap import OpenCap

@@ -44,8 +44,8 @@ from pathlib import Path
 import numpy as np
 
 from gazegoal import logs
-from gazegoal.dataset import DatasetError
-from gazegoal.files import write_csv
+from gazegoal.data.dataset import DatasetError
+from gazegoal.data.files import write_csv
 from gazegoal.envs.placements import TRAIN, region
 from gazegoal.envs.tasks import task_class
 from gazegoal.envs.recorder import check_local_workers

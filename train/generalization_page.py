@@ -14,7 +14,7 @@ import csv
 from pathlib import Path
 
 from gazegoal.envs.tasks import TASKS
-from gazegoal.files import write_atomic
+from gazegoal.data.files import write_atomic
 from gazegoal.generalization import HYPOTHESES, SEEDS, comparisons, drop, success_by_region, usable_regions
 from gazegoal.intervals import CONFIDENCE
 from gazegoal.plots import success_by_distance

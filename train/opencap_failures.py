@@ -33,7 +33,7 @@ import torch
 from tqdm import tqdm
 
 from gazegoal import env_id
-from gazegoal.files import write_json
+from gazegoal.data.files import write_json
 from gazegoal.training import TrainConfig
 from gazegoal.training.actor import Actor
 from gazegoal.training.data import split

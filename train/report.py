@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from gazegoal.envs.tasks import TASKS
-from gazegoal.files import write_atomic
+from gazegoal.data.files import write_atomic
 from gazegoal.plots import dose_response, paired_differences, result_bars
 from gazegoal.intervals import ALPHA, CONFIDENCE, half_width, holm, seed_interval, verdict
 from gazegoal.study import (DOSE_MARGIN, EXPLORATORY, GROUPS, HEADLINE, HYPOTHESES, PERTURBATIONS, SETTINGS,

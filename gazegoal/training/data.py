@@ -12,8 +12,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from gazegoal.dataset import (IMAGE_KEYS, DatasetError, action_labels, demo_keys, open_dataset, require_demos,
-                              split_demos, write_boundaries)
+from gazegoal.data.dataset import (IMAGE_KEYS, DatasetError, action_labels, demo_keys, open_dataset, require_demos,
+                                   split_demos, write_boundaries)
 from gazegoal.envs.placements import TRAIN
 from gazegoal.episodes import attach_goal_images, load_episodes
 from gazegoal.goals import boundaries_from_subtask, goal_indices, perturb_boundaries
@@ -157,7 +157,7 @@ def ensure_images(path: Path, size: str) -> None:
 
 def split(path: Path, fraction: float) -> tuple[list[str], list[str]]:
     """The train and validation demos of a run: the dataset's split of ``fraction``
-    (:func:`~gazegoal.dataset.split_demos`, seeded by the dataset rather than the run, so every run
+    (:func:`~gazegoal.data.dataset.split_demos`, seeded by the dataset rather than the run, so every run
     on a dataset shares one split). It is computed, never written: other runs may be reading the file."""
     with open_dataset(path) as f:
         train, valid = split_demos(require_demos(f, path), fraction)

@@ -29,7 +29,7 @@ from gazegoal import env_id
 from gazegoal.envs.placements import region
 from gazegoal.envs.tasks import task_class
 from gazegoal.features import import_before_rendering
-from gazegoal.files import write_atomic, write_csv, write_json
+from gazegoal.data.files import write_atomic, write_csv, write_json
 from gazegoal.metrics import wilson
 
 from .actor import Actor

@@ -19,9 +19,9 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from gazegoal.dataset import open_dataset
+from gazegoal.data.dataset import open_dataset
 from gazegoal.envs.placements import TRAIN
-from gazegoal.machine import numerics
+from gazegoal.data.machine import numerics
 
 from .config import Role, TrainConfig
 
@@ -101,7 +101,7 @@ def evaluation_folder(config: TrainConfig, run: Path, test: str | None = None) -
 def machine() -> dict:
     """What a policy was trained or evaluated with: the same run gives the same weights bit for bit
     only with the same libraries on the same kind of CPU (torch picks kernels by instruction set;
-    :mod:`gazegoal.machine` says what else)."""
+    :mod:`gazegoal.data.machine` says what else)."""
     import torch
 
     return {**numerics(), "isa": torch.backends.cpu.get_cpu_capability(),

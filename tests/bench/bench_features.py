@@ -13,7 +13,7 @@ import time
 import numpy as np
 import torch
 
-from gazegoal.dataset import Demo
+from gazegoal.data.dataset import Demo
 from gazegoal.features import ClipFeatures
 
 

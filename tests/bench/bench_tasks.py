@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gazegoal.dataset import Demo
+from gazegoal.data.dataset import Demo
 from gazegoal.envs.control import LOOPS
 from gazegoal.envs.oracle import operator_profile
 from gazegoal.envs.recorder import collect, run_episode

@@ -38,7 +38,8 @@ import numpy as np
 from filelock import FileLock, Timeout
 
 # the format's sizes and keys, named here as well as in their leaf module
-from .constants import IMAGE_KEYS, IMAGE_SIDES, IMAGE_SIZE, NOMINAL_FRAME, VALID_FRACTION, check_image_size  # noqa: F401
+from gazegoal.constants import (IMAGE_KEYS, IMAGE_SIDES, IMAGE_SIZE, NOMINAL_FRAME,  # noqa: F401
+                                VALID_FRACTION, check_image_size)  # noqa: F401
 
 log = logging.getLogger(__name__)
 
