@@ -35,12 +35,12 @@ import gymnasium as gym  # noqa: E402
 
 from .envs.tasks import TASKS  # noqa: E402  (names and step limits only: no robosuite)
 
-# the public names and the stage each comes from, imported when first used: ``import gazegoal.segment``
-# then loads the segmenter alone (no h5py), a flag or a config no simulator
+# the public names and the stage each comes from, imported when first used: ``import
+# gazegoal.segmentation.segment`` then loads the segmenter alone (no h5py), a flag or a config no simulator
 _EXPORTS = {
     "DatasetError": "data.dataset", "Demo": "data.dataset", "load_demos": "data.dataset",
-    "SegmenterConfig": "segment", "GazeSegmenter": "segment", "Segmentation": "segment",
-    "segment_dataset": "pipeline",
+    "SegmenterConfig": "segmentation.segment", "GazeSegmenter": "segmentation.segment",
+    "Segmentation": "segmentation.segment", "segment_dataset": "segmentation.pipeline",
     "SCHEMES": "goals", "GoalSpace": "goals", "GoalSpec": "goals", "Episode": "goals", "load_episodes": "episodes",
     "SubgoalWrapper": "wrappers", "DemoGoals": "wrappers", "LearnedGoals": "wrappers", "DemoStarts": "wrappers",
 }

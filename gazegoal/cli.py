@@ -9,15 +9,15 @@ from pathlib import Path
 
 from . import logs
 from .export import SUBTASK_SOURCES
-from .experiments import (ABLATIONS, POSITION_ONLY, SWEEP_THETA_POS, SWEEP_WINDOWS, ablate, format_table, sweep,
-                          write_rows)
-from .features import DEFAULT_ENCODER, DEFAULT_PRETRAINED, ENCODERS
+from .segmentation.experiments import (ABLATIONS, POSITION_ONLY, SWEEP_THETA_POS, SWEEP_WINDOWS, ablate,
+                                       format_table, sweep, write_rows)
+from .segmentation.features import DEFAULT_ENCODER, DEFAULT_PRETRAINED, ENCODERS
 from .data.dataset import IMAGE_SIZE
 from .envs.placements import TRAIN
 from .envs.tasks import TASKS
 from .data.files import write_csv, write_json
-from .metrics import TOLERANCE
-from .segment import BLINKS, SegmenterConfig
+from .segmentation.metrics import TOLERANCE
+from .segmentation.segment import BLINKS, SegmenterConfig
 from .view import demo_range
 
 IMAGE_SIZE_FLAG = "x".join(map(str, IMAGE_SIZE))
@@ -74,7 +74,7 @@ def _check_output(output: str | None, flag: str, inputs: list[str]) -> None:
 
 
 def _segment(args) -> int:
-    from .pipeline import segment_dataset
+    from .segmentation.pipeline import segment_dataset
 
     _check_output(args.json, "--json", [args.dataset])
     report = segment_dataset(args.dataset, _config(args), clip_pretrained=args.clip_pretrained, encoder=args.encoder,
@@ -111,7 +111,7 @@ def _ablate(args) -> int:
 
 
 def _sweep(args) -> int:
-    from .plots import heatmaps
+    from .segmentation.plots import heatmaps
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -132,10 +132,10 @@ def _sweep(args) -> int:
 
 def _plot(args) -> int:
     from .data.dataset import load_demos
-    from .metrics import ground_truth
-    from .pipeline import compute_features, feature_cache_dir
-    from .plots import change_scores, segmentation_strip
-    from .segment import GazeSegmenter
+    from .segmentation.metrics import ground_truth
+    from .segmentation.pipeline import compute_features, feature_cache_dir
+    from .segmentation.plots import change_scores, segmentation_strip
+    from .segmentation.segment import GazeSegmenter
 
     config = _config(args)
     demos = load_demos(args.dataset, images=config.use_feat or args.strip)
@@ -179,7 +179,8 @@ def _add_scoring_flags(p):
                    help="steps a boundary may lie from its true transition and count as correct")
     p.add_argument("--operator", default=None, metavar="NAME",
                    help="first re-synthesise simulated demos' gaze under this preset of gazegoal.envs.oracle.PROFILES "
-                        "('task': each task's own as it stands), the hands as recorded (gazegoal.operators)")
+                        "('task': each task's own as it stands), the hands as recorded "
+                        "(gazegoal.segmentation.operators)")
 
 
 def _add_method_flags(p, defaults, switches=True):

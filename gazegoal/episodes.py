@@ -88,7 +88,7 @@ def attach_goal_images(path, episodes: list, scheme: str, kind: str, horizon: in
     if kind not in GOAL_IMAGES:
         raise ValueError(f"image goal: expected one of {', '.join(GOAL_IMAGES)}, got {kind!r}")
     if kind == "clip" and embed is None:
-        raise ValueError("clip image goals need an embed function (gazegoal.features.ClipFeatures.embed)")
+        raise ValueError("clip image goals need an embed function (gazegoal.segmentation.features.ClipFeatures.embed)")
     with open_dataset(path) as f:
         for episode in episodes:
             group = f["data"][episode.name]

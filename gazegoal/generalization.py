@@ -28,7 +28,7 @@ import numpy as np
 
 from gazegoal.envs.placements import TRAIN
 from gazegoal.intervals import ALPHA, Interval, holm, seed_interval, verdict
-from gazegoal.metrics import wilson
+from gazegoal.training.success import wilson
 from gazegoal.study import paired, successes
 
 MARGIN, FULL = 5, 100  # a region is used where the expert fails on at most 5 more of 100 seeds than in training

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .features import DEFAULT_PRETRAINED, missing_checkpoint
+from .segmentation.features import DEFAULT_PRETRAINED, missing_checkpoint
 
 SCHEMES = ("gaze", "oracle", "fixed", "final", "none")
 GOAL_IMAGES = ("stereo", "clip")

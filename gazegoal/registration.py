@@ -45,7 +45,7 @@ def make_env(
     """
     goal = goal_from_keywords(goal, goal_fields)
     if goal.images == "clip":
-        from gazegoal.features import ClipFeatures, import_before_rendering
+        from gazegoal.segmentation.features import ClipFeatures, import_before_rendering
 
         import_before_rendering(clip=True)
     base = TaskEnv(task, image_size=image_size, render_mode=render_mode, control_loop=control_loop,

@@ -31,7 +31,7 @@ from gazegoal.envs.placements import TRAIN
 from gazegoal.envs.tasks import TASKS
 from gazegoal.data.files import write_csv
 from gazegoal.goals import GOAL_SOURCES
-from gazegoal.metrics import wilson
+from gazegoal.training.success import wilson
 
 EPISODE_FIELDS = ("task", "setting", "goal_source", "seed", "episode", "initial_state", "success", "subtasks_done",
                   "steps", "region", "distance", "start_subtask")
@@ -242,7 +242,7 @@ def reruns(first: list[dict], again: list[dict]) -> list[dict]:
 
 
 def setting_summary(setting: str, wins: list[int], episodes: list[int], **means: float) -> dict:
-    """One setting's row of a results table and its bar (:func:`gazegoal.plots.result_bars`) from
+    """One setting's row of a results table and its bar (:func:`gazegoal.segmentation.plots.result_bars`) from
     each training seed's successes and episodes: the total, its 95 % Wilson interval, each seed's
     rate (``per_seed``) and count (``per_seed_wins``, as the tables print it), and ``means`` as given."""
     success, n = sum(wins), sum(episodes)

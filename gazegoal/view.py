@@ -6,7 +6,7 @@ current sub-goal frames (the gaze scheme's: the last frame of the current sub-ta
 refined boundaries), raw and filtered gaze, the position (and feature) change score with its
 thresholds at the defaults and after refinement, the boundaries before and after refinement and
 the true gaze transitions as events, the sub-task index detected and true (counted from the true
-transitions, as :mod:`gazegoal.metrics` scores them) and blinks. Entities live under the demo's
+transitions, as :mod:`gazegoal.segmentation.metrics` scores them) and blinks. Entities live under the demo's
 name; the recording carries a blueprint with one tab per demo. Frames come from the file, or are
 rendered from the stored states of a states-only file (as ``gazegoal render`` does, not written).
 
@@ -31,8 +31,8 @@ import numpy as np
 
 from .data.dataset import IMAGE_KEYS, IMAGE_SIZE, DatasetError, load_demos, open_dataset
 from .goals import goal_indices
-from .metrics import ground_truth
-from .segment import GazeSegmenter, SegmenterConfig
+from .segmentation.metrics import ground_truth
+from .segmentation.segment import GazeSegmenter, SegmenterConfig
 
 PAPER_RATE = 10  # Hz: the authors' recordings, whose files carry no rate
 TIMELINES = ("step", "time")
@@ -102,7 +102,7 @@ def load_views(path, config: SegmenterConfig, indices, flag: str, clip_pretraine
     """Segment every demo of ``path`` (refinement's target count is the dataset's) and describe the
     demos at ``indices``; ``flag`` names the selection in an error, ``image_size`` (WxH, default
     IMAGE_SIZE) the frames rendered for a states-only file."""
-    from .pipeline import compute_features, feature_cache_dir
+    from .segmentation.pipeline import compute_features, feature_cache_dir
 
     path = Path(path)
     # an authors' folder is read whole: its demos are one file each, with their frames
@@ -196,7 +196,7 @@ def view(path, config: SegmenterConfig, indices, flag: str, out=None, spawn: boo
     names = ", ".join(v.name for v in views)
     still = ""
     if png:
-        from .plots import viewer_still
+        from .segmentation.plots import viewer_still
 
         first = views[0]
         step = at if at is not None else int(first.refined[1]) if len(first.refined) > 2 else 0

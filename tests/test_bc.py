@@ -218,8 +218,8 @@ def test_a_diverged_training_is_named_not_kept(data, tmp_path, monkeypatch):
 
 
 def test_bc_retrains_when_the_dataset_is_segmented_again(data, test_set, tmp_path):
-    from gazegoal.pipeline import segment_dataset
-    from gazegoal.segment import SegmenterConfig
+    from gazegoal.segmentation.pipeline import segment_dataset
+    from gazegoal.segmentation.segment import SegmenterConfig
 
     copy, test_copy = tmp_path / "opencap.hdf5", tmp_path / "opencap-test.hdf5"
     copy.write_bytes(data.read_bytes())

@@ -9,7 +9,7 @@ import pytest
 from gazegoal.cli import main
 from gazegoal.data.dataset import load_demos
 from gazegoal.envs.recorder import collect
-from gazegoal.operators import with_operator
+from gazegoal.segmentation.operators import with_operator
 
 
 def gaze_of(path):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from gazegoal.data.dataset import UNFINISHED, DatasetError, demo_keys, load_demos, write_boundaries, write_demo
-from gazegoal.segment import Segmentation
+from gazegoal.segmentation.segment import Segmentation
 
 
 def test_authors_folder_round_trip(tmp_path):

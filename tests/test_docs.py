@@ -6,9 +6,10 @@ import importlib
 
 import pytest
 
-MODULES = ["gazegoal", "gazegoal.data.dataset", "gazegoal.segment", "gazegoal.goals", "gazegoal.intervals",
+MODULES = ["gazegoal", "gazegoal.data.dataset", "gazegoal.segmentation.segment", "gazegoal.goals", "gazegoal.intervals",
            "gazegoal.generalization", "gazegoal.episodes", "gazegoal.data.machine", "gazegoal.wrappers",
-           "gazegoal.envs.tasks", "gazegoal.training.config", "gazegoal.training.actor"]
+           "gazegoal.envs.tasks", "gazegoal.training.config", "gazegoal.training.actor",
+           "gazegoal.training.success"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from gazegoal.data.dataset import Demo
-from gazegoal.features import ClipFeatures, EfficientNetLiteFeatures, crop_images, make_encoder
-from gazegoal.segment import GazeSegmenter
+from gazegoal.segmentation.features import ClipFeatures, EfficientNetLiteFeatures, crop_images, make_encoder
+from gazegoal.segmentation.segment import GazeSegmenter
 
 
 def test_crops_are_zero_padded_outside_the_image():

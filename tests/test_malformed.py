@@ -12,8 +12,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from gazegoal.data.dataset import DatasetError
-from gazegoal.pipeline import segment_dataset
-from gazegoal.segment import SegmenterConfig
+from gazegoal.segmentation.pipeline import segment_dataset
+from gazegoal.segmentation.segment import SegmenterConfig
 
 LENGTHS = st.integers(0, 120)
 GAZE_VALUES = st.sampled_from(["normal", "nan", "inf", "huge", "constant", "int"])

@@ -19,8 +19,8 @@ from gazegoal.envs.opencap import OpenCap
 from gazegoal.envs.oracle import GazeOracle, operator_profile
 from gazegoal.envs.recorder import collect
 from gazegoal.data.machine import numerics
-from gazegoal.metrics import true_transitions
-from gazegoal.segment import GazeSegmenter
+from gazegoal.segmentation.metrics import true_transitions
+from gazegoal.segmentation.segment import GazeSegmenter
 
 from conftest import (IMAGE_SIZE, THETA_POS_TWO_DEMOS, assert_rerendered_images_equal_live,
                       assert_robomimic_layout_and_exact_replay)
@@ -300,8 +300,8 @@ def test_ablate_sweep_and_plot_commands(dataset, tmp_path, capsys):
     import torch
 
     from gazegoal.cli import main
-    from gazegoal.features import MODEL
-    from gazegoal.pipeline import feature_cache_dir
+    from gazegoal.segmentation.features import MODEL
+    from gazegoal.segmentation.pipeline import feature_cache_dir
 
     path, _ = dataset
     copy = tmp_path / "feat.hdf5"

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gazegoal.data.dataset import Demo
-from gazegoal.segment import (
+from gazegoal.segmentation.segment import (
     BLINKS,
     GazeSegmenter,
     SegmenterConfig,

@@ -280,7 +280,7 @@ def test_a_side_studys_plan_names_the_studys_tasks_and_settings():
 
 
 def test_a_results_chart_takes_each_seeds_rate_and_refuses_the_tables_string(tmp_path):
-    from gazegoal.plots import result_bars
+    from gazegoal.segmentation.plots import result_bars
 
     row = {"setting": "gaze", "success": 3, "episodes": 4, "low": 0.3, "high": 0.95, "subtasks_done": 1.5}
     result_bars([{**row, "per_seed": [0.5, 1.0]}], tmp_path / "bars.png")

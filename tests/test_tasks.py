@@ -16,7 +16,7 @@ from gazegoal.data.dataset import demo_keys
 from gazegoal.envs.oracle import GazeOracle, operator_profile
 from gazegoal.envs.recorder import collect, run_episode
 from gazegoal.envs.tasks import make_task, task_class
-from gazegoal.metrics import true_transitions
+from gazegoal.segmentation.metrics import true_transitions
 
 from conftest import IMAGE_SIZE, assert_rerendered_images_equal_live, assert_robomimic_layout_and_exact_replay
 

@@ -17,8 +17,8 @@ from conftest import THETA_POS_TWO_DEMOS
 from gazegoal.cli import main
 from gazegoal.data.dataset import IMAGE_KEYS, load_demos
 from gazegoal.envs.base import CONTROL_FREQ
-from gazegoal.metrics import ground_truth
-from gazegoal.segment import GazeSegmenter, SegmenterConfig
+from gazegoal.segmentation.metrics import ground_truth
+from gazegoal.segmentation.segment import GazeSegmenter, SegmenterConfig
 from gazegoal.view import PAPER_RATE, load_views
 
 needs_rerun = pytest.mark.skipif(importlib.util.find_spec("rerun") is None, reason="the view extra (rerun-sdk)")

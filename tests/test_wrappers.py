@@ -202,7 +202,7 @@ def test_clip_image_goals_embed_the_goal_frame(segmented):
     import torch
 
     from gazegoal.registration import make_env
-    from gazegoal.features import ClipFeatures
+    from gazegoal.segmentation.features import ClipFeatures
 
     torch.manual_seed(0)
     env = make_env("OpenCap", goals="oracle", goal_source="demo", dataset=str(segmented), demos=["demo_1"],

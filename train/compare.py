@@ -49,9 +49,9 @@ from gazegoal.data.files import write_csv
 from gazegoal.envs.placements import TRAIN, region
 from gazegoal.envs.tasks import task_class
 from gazegoal.envs.recorder import check_local_workers
-from gazegoal.pipeline import segment_dataset
-from gazegoal.plots import result_bars
-from gazegoal.segment import SegmenterConfig
+from gazegoal.segmentation.pipeline import segment_dataset
+from gazegoal.segmentation.plots import result_bars
+from gazegoal.segmentation.segment import SegmenterConfig
 from gazegoal.study import COPIED, GROUPS, PERTURBATIONS, SEEDS, SEGMENTER_VARIANTS, SETTINGS, key, setting_summary, write_run
 from gazegoal.training import TrainConfig, run
 from gazegoal.training.config import RAY_ADDRESSES, add_fields, arg, build, region_test_dataset

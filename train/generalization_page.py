@@ -17,7 +17,7 @@ from gazegoal.envs.tasks import TASKS
 from gazegoal.data.files import write_atomic
 from gazegoal.generalization import HYPOTHESES, SEEDS, comparisons, drop, success_by_region, usable_regions
 from gazegoal.intervals import CONFIDENCE
-from gazegoal.plots import success_by_distance
+from gazegoal.segmentation.plots import success_by_distance
 from gazegoal.study import SOURCES, load_episode_rows
 
 EXPERT = "expert/episodes.csv"

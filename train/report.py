@@ -35,7 +35,7 @@ import numpy as np
 
 from gazegoal.envs.tasks import TASKS
 from gazegoal.data.files import write_atomic
-from gazegoal.plots import dose_response, paired_differences, result_bars
+from gazegoal.segmentation.plots import dose_response, paired_differences, result_bars
 from gazegoal.intervals import ALPHA, CONFIDENCE, half_width, holm, seed_interval, verdict
 from gazegoal.study import (DOSE_MARGIN, EXPLORATORY, GROUPS, HEADLINE, HYPOTHESES, PERTURBATIONS, SETTINGS,
                             SIDE_STUDIES, SOURCES, SideStudy, best_fixed, fixed_seeds, load_episode_rows, load_runs,

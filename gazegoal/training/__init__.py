@@ -1,6 +1,6 @@
 """Goal-conditioned behaviour cloning on the wrapper's observations: the library behind
-``train/bc.py`` and ``train/compare.py`` (the only part of gazegoal, with :mod:`gazegoal.features`,
-that uses torch).
+``train/bc.py`` and ``train/compare.py`` (the only part of gazegoal, with
+:mod:`gazegoal.segmentation.features`, that uses torch).
 
     config.py    TrainConfig: the flags of a run, their help, their validation
     runs.py      run and evaluation folders, named by what shapes them
@@ -11,6 +11,7 @@ that uses torch).
     selection.py the kept checkpoint chosen by rollouts from the validation demos' placements
     job.py       run(config): the whole job; run_all(configs): many, as Ray tasks
     cluster.py   runs and evaluation chunks as Ray tasks (the optional ray extra)
+    success.py   a success rate's Wilson interval (metrics.json's, the study's tables')
 
     from gazegoal.training import TrainConfig, run
     (metrics,) = run(TrainConfig(goals="gaze", eval_episodes=10))  # one per --eval-placements region

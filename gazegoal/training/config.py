@@ -28,7 +28,7 @@ from pathlib import Path
 from gazegoal.constants import DEFAULT_LOOP, LOOPS, VALID_FRACTION, parse_size
 from gazegoal.envs.placements import REGIONS, TRAIN, regions
 from gazegoal.envs.tasks import TASKS, task_class
-from gazegoal.features import DEFAULT_PRETRAINED
+from gazegoal.segmentation.features import DEFAULT_PRETRAINED
 from gazegoal.goals import DEFAULT_HORIZON, DEFAULT_SLACK, GOAL_IMAGES, SCHEMES, GoalSpec, GoalSpecError
 
 # what --ray ADDRESS names besides "local" (a Ray instance started on this machine): a cluster

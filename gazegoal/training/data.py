@@ -17,9 +17,9 @@ from gazegoal.data.dataset import (IMAGE_KEYS, DatasetError, action_labels, demo
 from gazegoal.envs.placements import TRAIN
 from gazegoal.episodes import attach_goal_images, load_episodes
 from gazegoal.goals import boundaries_from_subtask, goal_indices, perturb_boundaries
-from gazegoal.operators import preset_mismatch
-from gazegoal.pipeline import segment_dataset
-from gazegoal.segment import Segmentation, SegmenterConfig
+from gazegoal.segmentation.operators import preset_mismatch
+from gazegoal.segmentation.pipeline import segment_dataset
+from gazegoal.segmentation.segment import Segmentation, SegmenterConfig
 
 from .config import TEST_SEED, TrainConfig, default_dataset, default_test_dataset, region_test_dataset
 

@@ -28,9 +28,8 @@ import torch
 from gazegoal import env_id
 from gazegoal.envs.placements import region
 from gazegoal.envs.tasks import task_class
-from gazegoal.features import import_before_rendering
+from gazegoal.segmentation.features import import_before_rendering
 from gazegoal.data.files import write_atomic, write_csv, write_json
-from gazegoal.metrics import wilson
 
 from .actor import Actor
 from .config import TrainConfig
@@ -39,6 +38,7 @@ from .policy import fit, load_policy, make_policy
 from .rollouts import eval_env_kwargs, evaluate, save_recordings, save_videos, start_worker_server
 from .runs import data_digest, evaluation_folder, machine, run_folder
 from .selection import RolloutSelection, selection_env_kwargs
+from .success import wilson
 
 
 # an evaluation's episodes.csv: the columns as they were added, each after those of older files,
@@ -159,7 +159,7 @@ def train(config: TrainConfig, stages: Stages, probe: gym.Env, action_dim: int, 
     """Fit a new policy (:func:`.policy.fit`), writing its log and machine beside it."""
     embed = None
     if config.goal_images == "clip":
-        from gazegoal.features import ClipFeatures
+        from gazegoal.segmentation.features import ClipFeatures
 
         embed = ClipFeatures(config.clip_pretrained).embed
     scheme = (config.goals, config.horizon, probe.unwrapped.observation_space, probe.get_wrapper_attr("space"),

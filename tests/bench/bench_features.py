@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from gazegoal.data.dataset import Demo
-from gazegoal.features import ClipFeatures
+from gazegoal.segmentation.features import ClipFeatures
 
 
 def main():

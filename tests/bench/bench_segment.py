@@ -20,8 +20,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from test_segment import LANDMARKS, literal_segmentation, synthetic_gaze  # noqa: E402
 
 from gazegoal.data.dataset import Demo, write_demo  # noqa: E402
-from gazegoal.experiments import SWEEP_THETA_POS, SWEEP_WINDOWS, sweep  # noqa: E402
-from gazegoal.segment import GazeSegmenter, SegmenterConfig  # noqa: E402
+from gazegoal.segmentation.experiments import SWEEP_THETA_POS, SWEEP_WINDOWS, sweep  # noqa: E402
+from gazegoal.segmentation.segment import GazeSegmenter, SegmenterConfig  # noqa: E402
 
 REPEATS = 5  # the library's time is the best of these; the literal code runs once
 

@@ -26,9 +26,9 @@ from gazegoal.envs.control import LOOPS
 from gazegoal.envs.oracle import operator_profile
 from gazegoal.envs.recorder import collect, run_episode
 from gazegoal.envs.tasks import TASKS, make_task
-from gazegoal.experiments import score
-from gazegoal.metrics import true_transitions
-from gazegoal.segment import GazeSegmenter
+from gazegoal.segmentation.experiments import score
+from gazegoal.segmentation.metrics import true_transitions
+from gazegoal.segmentation.segment import GazeSegmenter
 
 
 def expert_runs(job) -> list[tuple[int, str, np.ndarray | None, np.ndarray | None]]:

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .data.files import write_atomic
+from gazegoal.data.files import write_atomic
 
 MODEL = "ViT-B-32"
 DEFAULT_PRETRAINED = "laion2b_s34b_b79k"

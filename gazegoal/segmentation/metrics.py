@@ -90,17 +90,3 @@ def accuracy(predicted: list[np.ndarray | None], truth: list[np.ndarray], tolera
     f1 = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
     correct = sum(is_correct(pred, true, tolerance) for pred, true in zip(predicted, truth))
     return Accuracy(len(truth), right, correct, float(np.mean(errors)) if errors else 0.0, precision, recall, f1)
-
-
-def wilson(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval of a success rate (scipy's ``binomtest``); (0, 1) for no trials.
-
-        >>> [round(v, 4) for v in wilson(1, 10)]
-        [0.0179, 0.4042]
-    """
-    from scipy.stats import binomtest  # here: scipy.stats takes a second to import
-
-    if n == 0:
-        return 0.0, 1.0
-    interval = binomtest(successes, n).proportion_ci(confidence_level=confidence, method="wilson")
-    return float(interval.low), float(interval.high)

@@ -38,7 +38,7 @@ from dataclasses import asdict, dataclass, field, replace
 import bottleneck as bn
 import numpy as np
 
-from .constants import NOMINAL_FRAME
+from gazegoal.constants import NOMINAL_FRAME
 
 BLINKS = ("ignore", "hold")
 # fields added after segmentations were first stored enter the stored parameters only away from

@@ -20,12 +20,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .data.dataset import Demo, DatasetError, demo_keys, open_dataset
+from gazegoal.data.dataset import Demo, DatasetError, demo_keys, open_dataset
 
 
 def recorded_operator(f, path: Path):
     """The operator a simulated dataset was collected with."""
-    from .envs.oracle import OperatorProfile
+    from gazegoal.envs.oracle import OperatorProfile
 
     if "operator" not in f["data"].attrs:
         raise DatasetError(f"{path}: records no operator (not a simulated gazegoal collection): "
@@ -38,8 +38,8 @@ def preset_mismatch(f, path: Path) -> str | None:
     """Why a simulated dataset's gaze is not what collecting it now gives, if it is not: it was
     recorded with an operator other than its task's preset as the code has it (older data, or a
     ``collect --operator`` choice); None when they agree or the file records no operator."""
-    from .envs.oracle import operator_profile
-    from .envs.tasks import task_class
+    from gazegoal.envs.oracle import operator_profile
+    from gazegoal.envs.tasks import task_class
 
     if "operator" not in f["data"].attrs:
         return None
@@ -57,9 +57,9 @@ def with_operator(path: str | Path, demos: list[Demo], operator) -> list[Demo]:
     ``operator``: an :class:`~gazegoal.envs.oracle.OperatorProfile`, a preset's name, or ``"task"``
     for the dataset task's preset as it stands (to see what a changed preset does to old data).
     """
-    from .envs.oracle import operator_profile
-    from .envs.recorder import resynthesise_gaze
-    from .envs.tasks import make_task, task_class
+    from gazegoal.envs.oracle import operator_profile
+    from gazegoal.envs.recorder import resynthesise_gaze
+    from gazegoal.envs.tasks import make_task, task_class
 
     path = Path(path)
     with open_dataset(path) as f:

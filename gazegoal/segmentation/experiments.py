@@ -9,9 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .data.dataset import dataset_task, load_demos
+from gazegoal.data.dataset import dataset_task, load_demos
+from gazegoal.data.files import write_csv
+
 from .features import DEFAULT_ENCODER, DEFAULT_PRETRAINED
-from .data.files import write_csv
 from .metrics import TOLERANCE, accuracy, ground_truth, is_correct, minority
 from .operators import with_operator
 from .segment import GazeSegmenter, SegmenterConfig
@@ -101,7 +102,7 @@ def ablate(paths, config: SegmenterConfig, clip_pretrained=DEFAULT_PRETRAINED, p
     """Table I for each dataset (+ totals), with peers on the same data; ``methods`` picks the
     rows (``POSITION_ONLY`` needs no images and no CLIP weights); a demo is correct with every
     boundary within ``tolerance`` steps of its true transition; an ``operator`` (a preset's name,
-    ``"task"`` or a profile: :func:`~gazegoal.operators.with_operator`) re-synthesises simulated
+    ``"task"`` or a profile: :func:`~gazegoal.segmentation.operators.with_operator`) re-synthesises simulated
     demos' gaze first; ``encoder`` names the gaze-crop features of the feature rows."""
     from .pipeline import compute_features, feature_cache_dir
 

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .data.dataset import DatasetError, load_demos, write_boundaries
+from gazegoal.data.dataset import DatasetError, load_demos, write_boundaries
+
 from .features import DEFAULT_ENCODER, DEFAULT_PRETRAINED
 from .metrics import TOLERANCE, accuracy, ground_truth, minority
 from .segment import GazeSegmenter, SegmenterConfig, filter_gaze
