@@ -41,8 +41,9 @@ _EXPORTS = {
     "DatasetError": "data.dataset", "Demo": "data.dataset", "load_demos": "data.dataset",
     "SegmenterConfig": "segmentation.segment", "GazeSegmenter": "segmentation.segment",
     "Segmentation": "segmentation.segment", "segment_dataset": "segmentation.pipeline",
-    "SCHEMES": "goals", "GoalSpace": "goals", "GoalSpec": "goals", "Episode": "goals", "load_episodes": "episodes",
-    "SubgoalWrapper": "wrappers", "DemoGoals": "wrappers", "LearnedGoals": "wrappers", "DemoStarts": "wrappers",
+    "SCHEMES": "goals.schemes", "GoalSpace": "goals.schemes", "GoalSpec": "goals.schemes", "Episode": "goals.schemes",
+    "load_episodes": "goals.episodes", "SubgoalWrapper": "goals.wrappers", "DemoGoals": "goals.wrappers",
+    "LearnedGoals": "goals.wrappers", "DemoStarts": "goals.wrappers",
 }
 
 
@@ -76,9 +77,9 @@ for _spec in TASKS.values():
     if ENV_ID.format(_spec.name) not in gym.registry:
         gym.register(
             ENV_ID.format(_spec.name),
-            entry_point="gazegoal.registration:make_env",
+            entry_point="gazegoal.goals.registration:make_env",
             kwargs={"task": _spec.name},
             max_episode_steps=_spec.max_episode_steps,
             additional_wrappers=(gym.envs.registration.WrapperSpec(
-                "GoalEnvMethods", "gazegoal.wrappers:GoalEnvMethods", {}),),
+                "GoalEnvMethods", "gazegoal.goals.wrappers:GoalEnvMethods", {}),),
         )

@@ -30,7 +30,7 @@ import numpy as np
 from gazegoal.envs.placements import TRAIN
 from gazegoal.envs.tasks import TASKS
 from gazegoal.data.files import write_csv
-from gazegoal.goals import GOAL_SOURCES
+from gazegoal.goals.schemes import GOAL_SOURCES
 from gazegoal.training.success import wilson
 
 EPISODE_FIELDS = ("task", "setting", "goal_source", "seed", "episode", "initial_state", "success", "subtasks_done",
@@ -60,7 +60,7 @@ FIXED = tuple(name for name, fixes in SETTINGS.items() if fixes["goals"] == "fix
 # settings that train gaze goals on a copy of the dataset segmented their way: a segmenter variant
 # (SegmenterConfig fields that differ from bc.py's position-only default) ...
 SEGMENTER_VARIANTS = {"gaze-norefine": {"refine": False}, "gaze-w5": {"window": 5}}
-# ... or, for D, the dose-response, the true boundaries perturbed (gazegoal.goals.perturb_boundaries),
+# ... or, for D, the dose-response, the true boundaries perturbed (gazegoal.goals.schemes.perturb_boundaries),
 # each compared with "oracle" (k = 0); a perturbation is tolerated when X - oracle's interval lies above DOSE_MARGIN
 PERTURBATIONS = {**{f"oracle {k:+d}": {"shift": k} for k in (-20, -10, -5, -2, 2, 5, 10, 20)},
                  "oracle missing": {"count": -1}, "oracle extra": {"count": 1}}

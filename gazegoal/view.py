@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .data.dataset import IMAGE_KEYS, IMAGE_SIZE, DatasetError, load_demos, open_dataset
-from .goals import goal_indices
+from .goals.schemes import goal_indices
 from .segmentation.metrics import ground_truth
 from .segmentation.segment import GazeSegmenter, SegmenterConfig
 

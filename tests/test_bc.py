@@ -431,7 +431,7 @@ def test_rollout_selection_names_the_run_by_what_its_rollouts_depend_on():
 def test_a_run_gives_gym_make_its_goal_spec_whole():
     """TrainConfig's flat goal flags make one GoalSpec (the flags' none is None), which every env of
     the run is given; selection rollouts change its source alone."""
-    from gazegoal.goals import GoalSpec
+    from gazegoal.goals.schemes import GoalSpec
     from gazegoal.training import TrainConfig
     from gazegoal.training.rollouts import rollout_kwargs
     from gazegoal.training.selection import selection_env_kwargs

@@ -6,9 +6,9 @@ import importlib
 
 import pytest
 
-MODULES = ["gazegoal", "gazegoal.data.dataset", "gazegoal.segmentation.segment", "gazegoal.goals", "gazegoal.intervals",
-           "gazegoal.generalization", "gazegoal.episodes", "gazegoal.data.machine", "gazegoal.wrappers",
-           "gazegoal.envs.tasks", "gazegoal.training.config", "gazegoal.training.actor",
+MODULES = ["gazegoal", "gazegoal.data.dataset", "gazegoal.segmentation.segment", "gazegoal.goals.schemes",
+           "gazegoal.intervals", "gazegoal.generalization", "gazegoal.goals.episodes", "gazegoal.data.machine",
+           "gazegoal.goals.wrappers", "gazegoal.envs.tasks", "gazegoal.training.config", "gazegoal.training.actor",
            "gazegoal.training.success"]
 
 

@@ -293,7 +293,7 @@ def test_dose_response_segmentations_are_the_true_boundaries_moved_in_the_traini
         dataset, test_set, tmp_path):
     import h5py
 
-    from gazegoal.goals import boundaries_from_subtask
+    from gazegoal.goals.schemes import boundaries_from_subtask
     from gazegoal.training.config import TrainConfig
     from gazegoal.training.data import ensure_segmentation, ensure_test_dataset, write_perturbed_oracle
 
@@ -318,8 +318,8 @@ def test_the_dose_responses_zero_shift_is_the_oracle(dataset, tmp_path):
     stored boundaries) gives every demo, frame for frame, the boundaries the oracle scheme derives from
     the sub-task labels, and so the same sub-goals."""
     from gazegoal.envs.opencap import OpenCap
-    from gazegoal.episodes import load_episodes
-    from gazegoal.goals import GoalSpace
+    from gazegoal.goals.episodes import load_episodes
+    from gazegoal.goals.schemes import GoalSpace
     from gazegoal.training.data import write_perturbed_oracle
 
     data = tmp_path / "opencap.hdf5"

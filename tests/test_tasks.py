@@ -90,7 +90,7 @@ def test_gymnasium_and_sb3_checkers(recorded):
     from gymnasium.utils.env_checker import check_env
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-    from gazegoal.registration import make_env
+    from gazegoal.goals.registration import make_env
 
     task, path, _ = recorded
     env = make_env(task, goals="oracle", goal_source="demo", dataset=str(path))

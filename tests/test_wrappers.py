@@ -12,8 +12,9 @@ from conftest import THETA_POS_TWO_DEMOS
 
 import gazegoal  # noqa: F401  (registers the ids)
 from gazegoal.data.dataset import DatasetError
-from gazegoal.episodes import load_episodes, usable_demos
-from gazegoal.goals import GoalSpace, GoalSpec, GoalSpecError, boundaries_from_subtask, goal_indices, segment_ends
+from gazegoal.goals.episodes import load_episodes, usable_demos
+from gazegoal.goals.schemes import (GoalSpace, GoalSpec, GoalSpecError, boundaries_from_subtask, goal_indices,
+                                     segment_ends)
 from gazegoal.envs.opencap import OpenCap
 
 SPACE = GoalSpace.from_spec(OpenCap.goal_spec)
@@ -38,8 +39,8 @@ def test_bad_scheme(scheme, horizon, message):
 
 @pytest.mark.parametrize("slack, due_after", [(2, [6, 8]), (1000, [1004, 1006])])
 def test_demo_goals_pass_an_unreached_subgoal_after_its_segment_plus_slack(slack, due_after):
-    from gazegoal.goals import Episode
-    from gazegoal.wrappers import DemoGoals
+    from gazegoal.goals.schemes import Episode
+    from gazegoal.goals.wrappers import DemoGoals
 
     episode = Episode("demo_0", np.arange(10, dtype=np.float32)[:, None], np.array([0, 4, 10]))
     source = DemoGoals([episode], "gaze", slack=slack)
@@ -157,7 +158,7 @@ def test_env_checkers(segmented, goals, source):
     from gymnasium.utils.env_checker import check_env
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-    from gazegoal.registration import make_env
+    from gazegoal.goals.registration import make_env
 
     env = make_env("OpenCap", goals=goals, goal_source=source, dataset=str(segmented))
     check_env(env, skip_render_check=True)
@@ -178,7 +179,7 @@ def test_stereo_image_goals_follow_the_subgoals(segmented):
     from gymnasium.utils.env_checker import check_env
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-    from gazegoal.registration import make_env
+    from gazegoal.goals.registration import make_env
 
     env = make_env("OpenCap", goals="gaze", goal_source="demo", dataset=str(segmented), demos=["demo_0"],
                    goal_images="stereo")
@@ -201,7 +202,7 @@ def test_stereo_image_goals_follow_the_subgoals(segmented):
 def test_clip_image_goals_embed_the_goal_frame(segmented):
     import torch
 
-    from gazegoal.registration import make_env
+    from gazegoal.goals.registration import make_env
     from gazegoal.segmentation.features import ClipFeatures
 
     torch.manual_seed(0)
@@ -229,8 +230,8 @@ def test_learned_goals_run_without_demos(segmented):
 def test_a_fixed_horizon_predictor_per_window_learns_where_each_window_goes():
     """A path that bends: the H steps after a window's start move the goal by a different amount in
     each window, which one shared linear map cannot say and one map per window index can."""
-    from gazegoal.goals import Episode
-    from gazegoal.wrappers import LearnedGoals
+    from gazegoal.goals.schemes import Episode
+    from gazegoal.goals.wrappers import LearnedGoals
 
     horizon, path = 5, np.r_[np.arange(10.0), 9 + 3 * np.arange(1.0, 11)]  # slope 1, then 3
     episodes = [Episode(f"demo_{k}", (offset + path)[:, None].astype(np.float32), None)

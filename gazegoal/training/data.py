@@ -15,8 +15,8 @@ import torch
 from gazegoal.data.dataset import (IMAGE_KEYS, DatasetError, action_labels, demo_keys, open_dataset, require_demos,
                                    split_demos, write_boundaries)
 from gazegoal.envs.placements import TRAIN
-from gazegoal.episodes import attach_goal_images, load_episodes
-from gazegoal.goals import boundaries_from_subtask, goal_indices, perturb_boundaries
+from gazegoal.goals.episodes import attach_goal_images, load_episodes
+from gazegoal.goals.schemes import boundaries_from_subtask, goal_indices, perturb_boundaries
 from gazegoal.segmentation.operators import preset_mismatch
 from gazegoal.segmentation.pipeline import segment_dataset
 from gazegoal.segmentation.segment import Segmentation, SegmenterConfig
@@ -101,7 +101,7 @@ def ensure_segmentation(path: Path) -> dict:
 
 
 def write_perturbed_oracle(path: Path, shift: int = 0, count: int = 0) -> dict:
-    """Store every demo's true sub-task boundaries, perturbed (:func:`~gazegoal.goals.perturb_boundaries`),
+    """Store every demo's true sub-task boundaries, perturbed (:func:`~gazegoal.goals.schemes.perturb_boundaries`),
     as its segmentation: the dose-response study's segmentations of known error, which gaze goals
     then train on. Returns the parameters stored with them (and naming the runs)."""
     params = {"oracle": {"shift": shift, "count": count}}

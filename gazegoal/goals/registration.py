@@ -10,12 +10,13 @@ held-out placements the goal-conditioned schemes are evaluated on).
 
 from __future__ import annotations
 
-from .data.dataset import IMAGE_SIZE
-from .constants import DEFAULT_LOOP
-from .envs.gym_env import TaskEnv
-from .envs.placements import TRAIN
+from gazegoal.constants import DEFAULT_LOOP
+from gazegoal.data.dataset import IMAGE_SIZE
+from gazegoal.envs.gym_env import TaskEnv
+from gazegoal.envs.placements import TRAIN
+
 from .episodes import attach_goal_images, load_episodes
-from .goals import GoalSpace, GoalSpec, GoalSpecError
+from .schemes import GoalSpace, GoalSpec, GoalSpecError
 from .wrappers import DemoGoals, DemoStarts, LearnedGoals, SubgoalWrapper
 
 # the keyword of each GoalSpec field, as make_env took them before there was a GoalSpec
@@ -35,7 +36,7 @@ def make_env(
     placements: str = TRAIN,
     **goal_fields,
 ):
-    """A goal-conditioned task fed the goals of ``goal`` (:class:`~gazegoal.goals.GoalSpec`; by
+    """A goal-conditioned task fed the goals of ``goal`` (:class:`~gazegoal.goals.schemes.GoalSpec`; by
     default none), or of ``goal_fields``, its fields as keywords; ``demos`` picks the dataset's
     demos a source uses (default all).
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .segmentation.features import DEFAULT_PRETRAINED, missing_checkpoint
+from gazegoal.segmentation.features import DEFAULT_PRETRAINED, missing_checkpoint
 
 SCHEMES = ("gaze", "oracle", "fixed", "final", "none")
 GOAL_IMAGES = ("stereo", "clip")
@@ -133,7 +133,7 @@ class GoalSpec:
         >>> GoalSpec("gaze", source="learned", images="stereo")
         Traceback (most recent call last):
         ...
-        gazegoal.goals.GoalSpecError: images: expected goal source demo and a goal scheme, got goal source learned
+        gazegoal.goals.schemes.GoalSpecError: images: expected goal source demo and a goal scheme, got goal source learned
         and goal scheme gaze (a learned predictor outputs goal vectors, not frames)
 
     With demo goals, ``gym.make("GazeGoal-OpenCap", goal=GoalSpec("gaze"), dataset="data/opencap-200.hdf5")``.

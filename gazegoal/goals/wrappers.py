@@ -9,7 +9,7 @@ pluggable goal source:
 * :class:`DemoGoals`: reset to a held-out demo's initial state and feed that demo's sub-goal
   frames in order, advancing when the current one is reached or after its segment length plus a
   slack (the fixed scheme advances every H steps), as UVD and goal-conditioned BC evaluate;
-  With episodes carrying image goals (:func:`gazegoal.episodes.attach_goal_images`), the
+  With episodes carrying image goals (:func:`gazegoal.goals.episodes.attach_goal_images`), the
   observation also holds ``desired_goal_image``, the current goal frame's stereo pair or CLIP
   embedding;
 * :class:`LearnedGoals`: a ridge-regression sub-goal predictor fitted on training demos (inputs:
@@ -18,9 +18,9 @@ pluggable goal source:
   ``per_window=True`` (goal source ``learned-windows``) each window index gets its own, as each
   sub-task index does.
 
-A source of two sub-goals, as :func:`gazegoal.episodes.load_episodes` reads them from a dataset:
+A source of two sub-goals, as :func:`gazegoal.goals.episodes.load_episodes` reads them from a dataset:
 
-    >>> from gazegoal.goals import Episode
+    >>> from gazegoal.goals.schemes import Episode
     >>> episode = Episode("demo_0", np.arange(10, dtype=np.float32)[:, None], boundaries=np.array([0, 4, 10]))
     >>> source = DemoGoals([episode], "gaze")
     >>> source.start(seed=0)
@@ -42,7 +42,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from .goals import DEFAULT_HORIZON, DEFAULT_SLACK, Episode, GoalSpace, check_scheme, goal_indices, segment_ends
+from .schemes import DEFAULT_HORIZON, DEFAULT_SLACK, Episode, GoalSpace, check_scheme, goal_indices, segment_ends
 
 
 class GoalSource:

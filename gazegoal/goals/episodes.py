@@ -2,7 +2,7 @@
 vector per frame, its sub-task boundaries under a goal scheme, its initial simulator state, and
 optionally the image goals of its goal frames.
 
-    >>> from gazegoal.goals import GoalSpace
+    >>> from gazegoal.goals.schemes import GoalSpace
     >>> space = GoalSpace.from_spec({"robot0_eef_pos": 0.02})
     >>> load_episodes("missing.hdf5", space, "oracle")
     Traceback (most recent call last):
@@ -16,14 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .data.dataset import IMAGE_KEYS, DatasetError, open_dataset, require_demos, segmented
-from .goals import DEFAULT_HORIZON, GOAL_IMAGES, Episode, boundaries_from_subtask, check_scheme, goal_frames
+from gazegoal.data.dataset import IMAGE_KEYS, DatasetError, open_dataset, require_demos, segmented
+
+from .schemes import DEFAULT_HORIZON, GOAL_IMAGES, Episode, boundaries_from_subtask, check_scheme, goal_frames
 
 
 def usable_demos(path, scheme: str, task: str | None = None, names: list[str] | None = None) -> tuple[list[str], int]:
     """The demos a goal source on ``scheme`` starts its episodes from, in the file's order, and how
     many it skips (with ``gaze``: those whose segmentation is invalid). Episode ``i`` with demo
-    goals starts from demo ``i % len(demos)`` of this list (:class:`~gazegoal.wrappers.DemoOrder`)."""
+    goals starts from demo ``i % len(demos)`` of this list (:class:`~gazegoal.goals.wrappers.DemoOrder`)."""
     path = Path(path)
     with open_dataset(path) as f:
         keys = every = require_demos(f, path)
