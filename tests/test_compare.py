@@ -9,7 +9,7 @@ from pathlib import Path
 
 import h5py
 
-from gazegoal.study import load_episode_rows, load_runs, successes
+from gazegoal.study.study import load_episode_rows, load_runs, successes
 from gazegoal.training.runs import cpu_kind, machine
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,4 +1,4 @@
-"""The generalisation study's analysis (gazegoal.generalization, train/generalization_page.py): the
+"""The generalisation study's analysis (gazegoal.study.generalization, train/generalization_page.py): the
 expert rule picks the regions, G1 and G2 pair within and across regions, and train/report.py
 writes the page and its figure beside the first study's."""
 
@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gazegoal.generalization import comparisons, drop, expert_verdict, usable_regions
-from gazegoal.study import load_episode_rows, write_run
+from gazegoal.study.generalization import comparisons, drop, expert_verdict, usable_regions
+from gazegoal.study.study import load_episode_rows, write_run
 
 ROOT = Path(__file__).resolve().parents[1]
 RATES = {("gaze", "train"): 0.9, ("none", "train"): 0.9, ("gaze", "y-4cm"): 0.8, ("none", "y-4cm"): 0.3,

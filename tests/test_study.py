@@ -1,4 +1,4 @@
-"""The study's analysis (gazegoal.study, gazegoal.intervals, train/report.py): pairing, the interval
+"""The study's analysis (gazegoal.study.study, gazegoal.study.intervals, train/report.py): pairing, the interval
 over training seeds and its calibration, verdicts, Holm's correction, H1's comparator."""
 
 import subprocess
@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gazegoal.intervals import ALPHA, Design, holm, seed_interval, simulate, t_bounds, verdict
-from gazegoal.study import HEADLINE, best_fixed, fixed_seeds, load_episode_rows, paired, tied_with_best, write_run
+from gazegoal.study.intervals import ALPHA, Design, holm, seed_interval, simulate, t_bounds, verdict
+from gazegoal.study.study import HEADLINE, best_fixed, fixed_seeds, load_episode_rows, paired, tied_with_best, write_run
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -272,7 +272,7 @@ def test_a_side_study_known_to_the_study_gets_the_grid_of_its_plan_and_may_join_
 
 
 def test_a_side_studys_plan_names_the_studys_tasks_and_settings():
-    from gazegoal.study import SIDE_STUDIES, SideStudy
+    from gazegoal.study.study import SIDE_STUDIES, SideStudy
 
     assert all(study.tasks and study.settings for study in SIDE_STUDIES.values())
     with pytest.raises(ValueError, match=r"SideStudy 'E9': expected settings from gaze, .*got \['fixedH10'\]"):
@@ -280,7 +280,7 @@ def test_a_side_studys_plan_names_the_studys_tasks_and_settings():
 
 
 def test_a_results_chart_takes_each_seeds_rate_and_refuses_the_tables_string(tmp_path):
-    from gazegoal.segmentation.plots import result_bars
+    from gazegoal.study.plots import result_bars
 
     row = {"setting": "gaze", "success": 3, "episodes": 4, "low": 0.3, "high": 0.95, "subtasks_done": 1.5}
     result_bars([{**row, "per_seed": [0.5, 1.0]}], tmp_path / "bars.png")

@@ -50,9 +50,10 @@ from gazegoal.envs.placements import TRAIN, region
 from gazegoal.envs.tasks import task_class
 from gazegoal.envs.recorder import check_local_workers
 from gazegoal.segmentation.pipeline import segment_dataset
-from gazegoal.segmentation.plots import result_bars
+from gazegoal.study.plots import result_bars
 from gazegoal.segmentation.segment import SegmenterConfig
-from gazegoal.study import COPIED, GROUPS, PERTURBATIONS, SEEDS, SEGMENTER_VARIANTS, SETTINGS, key, setting_summary, write_run
+from gazegoal.study.study import (COPIED, GROUPS, PERTURBATIONS, SEEDS, SEGMENTER_VARIANTS, SETTINGS, key,
+                                  setting_summary, write_run)
 from gazegoal.training import TrainConfig, run
 from gazegoal.training.config import RAY_ADDRESSES, add_fields, arg, build, region_test_dataset
 from gazegoal.training.cluster import connect
@@ -193,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def export_episodes(results: Path, setting: str, config: TrainConfig, metrics: dict) -> Path:
-    """A run's evaluated episodes in ``config``'s region as the study's rows (:mod:`gazegoal.study`).
+    """A run's evaluated episodes in ``config``'s region as the study's rows (:mod:`gazegoal.study.study`).
     An episode's initial state is named by its placement's seed: the collection seed of the demo the
     environment started from with demo goals (the episode row names it), the episode's reset seed
     with learned ones (a fresh placement)."""

@@ -25,7 +25,7 @@ from pathlib import Path
 import gazegoal  # noqa: F401  (first: it pins numpy's numerics, as a collection runs)
 from gazegoal.envs.placements import TRAIN, regions
 from gazegoal.envs.tasks import TASKS, task_class
-from gazegoal.generalization import FULL, MARGIN, expert_counts, expert_verdict
+from gazegoal.study.generalization import FULL, MARGIN, expert_counts, expert_verdict
 from gazegoal.training.success import wilson
 
 FIELDS = ("task", "region", "distance", "unit", "seed", "action_noise", "success", "steps")

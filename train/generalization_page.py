@@ -3,9 +3,9 @@
 table (train/expert_regions.py); ``train/report.py`` writes it beside the first study's pages.
 
 Per task and goal source: each setting's success in every region it ran in, the figure of success
-against distance from the training region, each setting's drop from the training region, and G1 and G2 (gazegoal.generalization) in each outside
-region the expert rule admits, with raw and Holm-adjusted verdicts. Regions the rule leaves out,
-or has not decided yet, are named.
+against distance from the training region, each setting's drop from the training region, and G1
+and G2 (gazegoal.study.generalization) in each outside region the expert rule admits, with raw and
+Holm-adjusted verdicts. Regions the rule leaves out, or has not decided yet, are named.
 """
 
 from __future__ import annotations
@@ -15,10 +15,10 @@ from pathlib import Path
 
 from gazegoal.envs.tasks import TASKS
 from gazegoal.data.files import write_atomic
-from gazegoal.generalization import HYPOTHESES, SEEDS, comparisons, drop, success_by_region, usable_regions
-from gazegoal.intervals import CONFIDENCE
-from gazegoal.segmentation.plots import success_by_distance
-from gazegoal.study import SOURCES, load_episode_rows
+from gazegoal.study.generalization import HYPOTHESES, SEEDS, comparisons, drop, success_by_region, usable_regions
+from gazegoal.study.intervals import CONFIDENCE
+from gazegoal.study.plots import success_by_distance
+from gazegoal.study.study import SOURCES, load_episode_rows
 
 EXPERT = "expert/episodes.csv"
 LEVEL = f"{CONFIDENCE:.0%}".replace("%", " %")

@@ -8,15 +8,15 @@ Reads every episode that ``train/compare.py --results docs/results`` wrote (one 
 setting, goal source and training seed) and writes, per task and goal source, each setting's
 success (95 % Wilson interval, per training seed, sub-tasks done), then for each hypothesis of
 docs/hypotheses.md the paired difference gaze - X over the training seeds both settings have, its
-t-interval over the seeds' paired means (``gazegoal.intervals``, 97 %, the level calibrated by
+t-interval over the seeds' paired means (``gazegoal.study.intervals``, 97 %, the level calibrated by
 simulation), its verdict, and the verdict once Holm's correction is applied within the family
 (the task's hypotheses with one goal source). A hypothesis whose settings have not both run is
 listed as not run (on a side study's page, only one whose settings its plan holds). The paired comparisons that have run also replace the
 block between the HEADLINE lines of ``--readme`` (the project's README).
-An exploratory goal source (``gazegoal.study.EXPLORATORY``) gets its section and differences but
+An exploratory goal source (``gazegoal.study.study.EXPLORATORY``) gets its section and differences but
 no verdict, no headline row and no place in the grid.
 A side study (docs/results-<name>) gets its own page and writes no headline; one that
-``gazegoal.study.SIDE_STUDIES`` knows gets the grid of its plan too, and the files of one whose
+``gazegoal.study.study.SIDE_STUDIES`` knows gets the grid of its plan too, and the files of one whose
 comparisons join the headline (WrapCandy's study on its data collected again) are read from beside
 the study's folder whenever the study's page writes the headline.
 Runs trained and evaluated again on another machine (``--reruns``, in the same layout) get their
@@ -35,11 +35,11 @@ import numpy as np
 
 from gazegoal.envs.tasks import TASKS
 from gazegoal.data.files import write_atomic
-from gazegoal.segmentation.plots import dose_response, paired_differences, result_bars
-from gazegoal.intervals import ALPHA, CONFIDENCE, half_width, holm, seed_interval, verdict
-from gazegoal.study import (DOSE_MARGIN, EXPLORATORY, GROUPS, HEADLINE, HYPOTHESES, PERTURBATIONS, SETTINGS,
-                            SIDE_STUDIES, SOURCES, SideStudy, best_fixed, fixed_seeds, load_episode_rows, load_runs,
-                            paired, reruns, seeds_planned, setting_summary, successes, tied_with_best)
+from gazegoal.study.plots import dose_response, paired_differences, result_bars
+from gazegoal.study.intervals import ALPHA, CONFIDENCE, half_width, holm, seed_interval, verdict
+from gazegoal.study.study import (DOSE_MARGIN, EXPLORATORY, GROUPS, HEADLINE, HYPOTHESES, PERTURBATIONS, SETTINGS,
+                                  SIDE_STUDIES, SOURCES, SideStudy, best_fixed, fixed_seeds, load_episode_rows,
+                                  load_runs, paired, reruns, seeds_planned, setting_summary, successes, tied_with_best)
 from gazegoal.training.config import arg, parse_config
 from generalization_page import write_page
 
@@ -429,7 +429,7 @@ def main(argv: list[str] | None = None) -> int:
             section, compared = task_section(rows, runs, task, source, plan, page.parent, hypotheses)
             lines += section
             tested += compared
-    if not side or plan:  # a side study's grid is its own plan (a folder gazegoal.study does not know has none)
+    if not side or plan:  # a side study's grid is its own plan (a folder gazegoal.study.study does not know has none)
         beside = [f"[{name}]({relpath(results.parent / name, page.parent)}/README.md) ({study.about})"
                   for name, study in SIDE_STUDIES.items() if not side and (results.parent / name).is_dir()]
         lines += ["## The grid", "", "Training seeds run / planned (docs/hypotheses.md's replication) per setting; "

@@ -3,7 +3,7 @@
     python tests/bench/bench_intervals.py [--reps 20000] [--bootstrap-reps 1000] [--csv FILE]
 
 For 3 and 5 training seeds x 50 paired episodes, per-seed sd of the difference 0.05-0.30, success
-rates 0.5-0.99, with and without collapsing seeds (gazegoal.intervals.Design), and a true difference
+rates 0.5-0.99, with and without collapsing seeds (gazegoal.study.intervals.Design), and a true difference
 at each of the study's margins (0 and -0.10), it prints per design each interval's coverage of the
 true difference, its false-support rate (the difference at the margin called "supported"; the rule
 allows 2.5 %) and its power 0.15 above the margin: the rule's t-interval at its calibrated level
@@ -21,7 +21,8 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from gazegoal.intervals import CONFIDENCE, ERROR, Design, bootstrap, centre_of_a, episode_diffs, simulate, t_bounds
+from gazegoal.study.intervals import (CONFIDENCE, ERROR, Design, bootstrap, centre_of_a, episode_diffs, simulate,
+                                     t_bounds)
 
 MARGINS = (0.0, -0.10)  # H1, H2, H4, H5; H3 and D
 SEEDS = (3, 5)

@@ -12,7 +12,7 @@ there are its own rather than the scene's (docs/hypotheses.md, the expert rule a
   gaze loses less than no goals when the scene moves (the interaction).
 
 Each is a family over the outside regions: Holm's correction within it, each direction read
-against :data:`~gazegoal.intervals.ALPHA`, as the first study does. G3, G4 and R1 need runs that
+against :data:`~gazegoal.study.intervals.ALPHA`, as the first study does. G3, G4 and R1 need runs that
 have not been made (the fixed horizon chosen under each goal source, the relative goal input,
 mid-task starts).
 
@@ -27,9 +27,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from gazegoal.envs.placements import TRAIN
-from gazegoal.intervals import ALPHA, Interval, holm, seed_interval, verdict
 from gazegoal.training.success import wilson
-from gazegoal.study import paired, successes
+
+from .intervals import ALPHA, Interval, holm, seed_interval, verdict
+from .study import paired, successes
 
 MARGIN, FULL = 5, 100  # a region is used where the expert fails on at most 5 more of 100 seeds than in training
 SEEDS = {"OpenCap": 5, "WrapCandy": 5, "MoveFlask": 3}  # the design's training seeds per task

@@ -1,6 +1,6 @@
 """The downstream study (docs/hypotheses.md): its settings and hypotheses, every evaluated episode
 as one row of a per-run CSV, and paired differences between settings, which
-:mod:`gazegoal.intervals` turns into an interval and a verdict.
+:mod:`gazegoal.study.intervals` turns into an interval and a verdict.
 
 Files, under one results folder (``docs/results/`` for the study)::
 
@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
+from gazegoal.data.files import write_csv
 from gazegoal.envs.placements import TRAIN
 from gazegoal.envs.tasks import TASKS
-from gazegoal.data.files import write_csv
 from gazegoal.goals.schemes import GOAL_SOURCES
 from gazegoal.training.success import wilson
 
@@ -242,7 +242,7 @@ def reruns(first: list[dict], again: list[dict]) -> list[dict]:
 
 
 def setting_summary(setting: str, wins: list[int], episodes: list[int], **means: float) -> dict:
-    """One setting's row of a results table and its bar (:func:`gazegoal.segmentation.plots.result_bars`) from
+    """One setting's row of a results table and its bar (:func:`gazegoal.study.plots.result_bars`) from
     each training seed's successes and episodes: the total, its 95 % Wilson interval, each seed's
     rate (``per_seed``) and count (``per_seed_wins``, as the tables print it), and ``means`` as given."""
     success, n = sum(wins), sum(episodes)
