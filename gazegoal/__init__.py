@@ -5,7 +5,9 @@ The stages, each importable from here: the dataset format (:func:`load_demos`), 
 file), goals (:class:`GoalSpace`, :func:`load_episodes`) and the goal-conditioned wrapper
 (:class:`SubgoalWrapper` fed by :class:`DemoGoals` or :class:`LearnedGoals`; ``gym.make`` takes a
 :class:`GoalSpec`). Training, which needs torch, is :mod:`gazegoal.training`; the simulation is
-:mod:`gazegoal.envs`.
+:mod:`gazegoal.envs`. Each stage is a subpackage, importing only those before it:
+:mod:`gazegoal.data`, :mod:`gazegoal.envs`, :mod:`gazegoal.segmentation`, :mod:`gazegoal.goals`,
+:mod:`gazegoal.training`, :mod:`gazegoal.study`.
 
 Importing the package registers the Gymnasium ids ``GazeGoal-OpenCap``, ``GazeGoal-MoveFlask`` and
 ``GazeGoal-WrapCandy`` (string entry points, so robosuite is imported only when an environment is

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from gazegoal.data.dataset import DatasetError
+from gazegoal.data.machine import PINNED, numerics, numerics_path, pinnable
 from gazegoal.envs.recorder import collect
 from gazegoal.envs.tasks import TASKS
-from gazegoal.data.machine import PINNED, numerics, numerics_path, pinnable
 
 pytestmark = pytest.mark.skipif(not pinnable(), reason="the pinned path needs an x86-64 CPU with AVX2 and FMA")
 

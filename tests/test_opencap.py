@@ -14,11 +14,11 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from gazegoal.data.dataset import demo_keys, load_demos
+from gazegoal.data.machine import numerics
 from gazegoal.envs.expert import Confirm, Expert, Move, gripper_frame
 from gazegoal.envs.opencap import OpenCap
 from gazegoal.envs.oracle import GazeOracle, operator_profile
 from gazegoal.envs.recorder import collect
-from gazegoal.data.machine import numerics
 from gazegoal.segmentation.metrics import true_transitions
 from gazegoal.segmentation.segment import GazeSegmenter
 

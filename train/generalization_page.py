@@ -13,8 +13,8 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-from gazegoal.envs.tasks import TASKS
 from gazegoal.data.files import write_atomic
+from gazegoal.envs.tasks import TASKS
 from gazegoal.study.generalization import HYPOTHESES, SEEDS, comparisons, drop, success_by_region, usable_regions
 from gazegoal.study.intervals import CONFIDENCE
 from gazegoal.study.plots import success_by_distance

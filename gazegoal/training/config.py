@@ -28,8 +28,8 @@ from pathlib import Path
 from gazegoal.constants import DEFAULT_LOOP, LOOPS, VALID_FRACTION, parse_size
 from gazegoal.envs.placements import REGIONS, TRAIN, regions
 from gazegoal.envs.tasks import TASKS, task_class
-from gazegoal.segmentation.features import DEFAULT_PRETRAINED
 from gazegoal.goals.schemes import DEFAULT_HORIZON, DEFAULT_SLACK, GOAL_IMAGES, SCHEMES, GoalSpec, GoalSpecError
+from gazegoal.segmentation.features import DEFAULT_PRETRAINED
 
 # what --ray ADDRESS names besides "local" (a Ray instance started on this machine): a cluster
 RAY_ADDRESSES = ("auto", "HOST:6379", "ray://HOST:10001")

@@ -26,10 +26,10 @@ import numpy as np
 import torch
 
 from gazegoal import env_id
+from gazegoal.data.files import write_atomic, write_csv, write_json
 from gazegoal.envs.placements import region
 from gazegoal.envs.tasks import task_class
 from gazegoal.segmentation.features import import_before_rendering
-from gazegoal.data.files import write_atomic, write_csv, write_json
 
 from .actor import Actor
 from .config import TrainConfig

@@ -20,8 +20,8 @@ import h5py
 import numpy as np
 
 from gazegoal.data.dataset import open_dataset
-from gazegoal.envs.placements import TRAIN
 from gazegoal.data.machine import numerics
+from gazegoal.envs.placements import TRAIN
 
 from .config import Role, TrainConfig
 
