@@ -566,3 +566,34 @@ def test_demo_goals_outside_the_training_region_run_on_that_regions_test_set(dat
 
     learned = [eval_env_kwargs(replace(at, goal_source="learned"), ["demo_0"], []) for at in (train, outside)]
     assert [kwargs["placements"] for kwargs in learned] == ["train", "y-4cm"]
+
+
+def test_learned_goals_start_from_the_test_sets_states_when_asked(data, test_set):
+    """--learned-starts test-set: learned goals, fitted on the training demos, start each episode from
+    a test demo's initial state (the states demo goals start from); the default keeps fresh
+    placements and the evaluation names it had. Demo goals refuse a second set of starts."""
+    import gymnasium as gym
+    import numpy as np
+
+    from gazegoal import env_id
+    from gazegoal.goals import GoalSpec
+    from gazegoal.training import TrainConfig
+    from gazegoal.training.rollouts import eval_env_kwargs
+    from gazegoal.training.runs import evaluation_params
+
+    fresh = TrainConfig(goals="fixed", horizon=5, goal_source="learned", select="nll", dataset=str(data),
+                        test_dataset=str(test_set), test_demos=1, workers=1)
+    paired = replace(fresh, learned_starts="test-set")
+    assert not fresh.uses_test_set and paired.uses_test_set
+    assert "learned_starts" not in evaluation_params(fresh) and evaluation_params(paired)["learned_starts"] == "test-set"
+    kwargs = eval_env_kwargs(paired, ["demo_0"], [])
+    assert kwargs["starts"] == str(test_set) and kwargs["dataset"] == str(data) and "placements" not in kwargs
+    env = gym.make(env_id("OpenCap"), **kwargs)
+    _, info = env.reset(seed=12)
+    with h5py.File(test_set) as f:
+        state = f["data/demo_0/states"][0]
+    assert info["demo"] == "demo_0" and np.array_equal(env.unwrapped.task.get_state(), state)
+    env.close()
+    with pytest.raises(ValueError, match="starts=.*expected a learned goal source or goals none"):
+        gym.make(env_id("OpenCap"), goal=GoalSpec("fixed", horizon=5, source="demo"), dataset=str(data),
+                 starts=str(test_set))

@@ -34,6 +34,7 @@ def make_env(
     render_mode: str | None = None,
     control_loop: str = DEFAULT_LOOP,
     placements: str = TRAIN,
+    starts: str | None = None,
     **goal_fields,
 ):
     """A goal-conditioned task fed the goals of ``goal`` (:class:`~gazegoal.goals.schemes.GoalSpec`; by
@@ -43,8 +44,13 @@ def make_env(
     Image goals come from demo frames, which the dataset must hold. ``control_loop`` picks what runs
     the physics substeps (:mod:`gazegoal.envs.control`), ``placements`` the region a reset draws
     objects and arms from (:mod:`gazegoal.envs.placements`; a demo's initial state replaces it).
+    ``starts`` names a dataset whose demos' initial states every episode starts from instead (learned
+    goals, or none, on a test set's states).
     """
     goal = goal_from_keywords(goal, goal_fields)
+    if starts is not None and goal.goals != "none" and goal.source == "demo":
+        raise ValueError(f"starts={starts!r}: expected a learned goal source or goals none, got goal source 'demo' "
+                         f"(demo goals start from their own demos)")
     if goal.images == "clip":
         from gazegoal.segmentation.features import ClipFeatures, import_before_rendering
 
@@ -53,10 +59,14 @@ def make_env(
                    placements=placements)
     space = GoalSpace.from_spec(base.goal_spec)
     source = None
-    if goal.goals == "none" and dataset is not None and goal.source == "demo":
-        episodes, _ = load_episodes(dataset, space, "final", task=task, names=demos)
+    if starts is None and goal.goals == "none" and dataset is not None and goal.source == "demo":
+        starts, names = dataset, demos
+    else:
+        names = None
+    if starts is not None:
+        episodes, _ = load_episodes(starts, space, "final", task=task, names=names)
         base = DemoStarts(base, [episode.initial_state for episode in episodes], [episode.name for episode in episodes])
-    elif goal.goals != "none":
+    if goal.goals != "none":
         if dataset is None:
             raise ValueError(f"goals={goal.goals!r} needs a dataset of {task} demos (dataset=PATH)")
         episodes, _ = load_episodes(dataset, space, goal.goals, task=task, names=demos)

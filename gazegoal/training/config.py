@@ -35,6 +35,7 @@ from gazegoal.segmentation.features import DEFAULT_PRETRAINED
 RAY_ADDRESSES = ("auto", "HOST:6379", "ray://HOST:10001")
 SELECTIONS = ("rollouts", "nll")  # how the kept epoch is chosen (--select)
 LR_SCHEDULES = ("constant", "cosine")  # --lr-schedule
+LEARNED_STARTS = ("fresh", "test-set")  # --learned-starts
 TEST_SEED = 1_000_000  # the first seed of a test set's collection: past any training collection's
 # the field of TrainConfig that gives each GoalSpec field: flat flags, as run names hash them (runs.py)
 GOAL_FIELDS = {"goals": "goals", "horizon": "horizon", "source": "goal_source", "slack": "goal_slack",
@@ -128,6 +129,10 @@ class TrainConfig:
                                       " fresh placements from the region for learned goals, demo goals from that region's "
                                       "test set (--test-dataset's name with -<region>, collected when missing)",
                                role=Role.EVALUATION, added=TRAIN)
+    learned_starts: str = arg("fresh", "where episodes of the learned sources start: fresh (placements drawn in the "
+                                       "region from the episode seeds) | test-set (the region's test-set initial "
+                                       "states, those demo goals start from: the generalisation study's pairing)",
+                              role=Role.EVALUATION, added="fresh")
     test_demos: int = arg(50, "demos of the test set that demo goals are evaluated on with --select rollouts (the "
                               "validation demos chose the checkpoint) or outside the training region",
                           role=Role.TEST_SET)
@@ -159,7 +164,8 @@ class TrainConfig:
         self.test_dataset = self.test_dataset or default_test_dataset(self.task, self.test_demos)
         # goal_images in the flag's words (none for None); GoalSpec checks the rest
         choices = {"task": tuple(TASKS), "control_loop": LOOPS, "goal_images": ("none", *GOAL_IMAGES),
-                   "select": SELECTIONS, "lr_schedule": LR_SCHEDULES}
+                   "select": SELECTIONS, "lr_schedule": LR_SCHEDULES,
+                   "learned_starts": LEARNED_STARTS}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{flag(name)}: expected one of {', '.join(allowed)}, got {getattr(self, name)!r}")
@@ -237,8 +243,11 @@ class TrainConfig:
     def uses_test_set(self) -> bool:
         """Whether the evaluation runs on its region's test set: demo goals (or none, from demo
         placements) after selection by rollouts, which has seen the validation demos, or in a region
-        other than the training one, which the validation demos are not from."""
-        return self.goal_source == "demo" and (self.select == "rollouts" or self.eval_region != TRAIN)
+        other than the training one, which the validation demos are not from; learned goals from its
+        initial states (``--learned-starts test-set``)."""
+        if self.goal_source != "demo":
+            return self.learned_starts == "test-set"
+        return self.select == "rollouts" or self.eval_region != TRAIN
 
 
 def parser_for(cls, description: str = "", exclude: tuple[str, ...] = (), **defaults) -> argparse.ArgumentParser:

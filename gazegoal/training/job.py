@@ -130,7 +130,7 @@ def prepare_evaluation(config: TrainConfig, stages: Stages) -> Evaluation:
     test = None
     if config.uses_test_set and config.eval_episodes:
         test_path = ensure_test_dataset(config, stages.segmentation)
-        if config.goal_images != "none":
+        if config.goal_images != "none" and config.goal_source == "demo":  # learned goals take its states alone
             ensure_images(test_path, config.image_size)
         test = data_digest(test_path, demo_names(test_path), [])
     folder = evaluation_folder(config, stages.run_dir, test)

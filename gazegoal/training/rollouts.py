@@ -58,12 +58,15 @@ def eval_env_kwargs(config: TrainConfig, train: list[str], valid: list[str]) -> 
     """``gym.make`` keywords of the evaluation env in the configuration's region: goals of held-out
     demos (the region's test set when the validation demos chose the checkpoint or lie in another
     region, :attr:`TrainConfig.uses_test_set`), or a predictor fitted on the training demos, from
-    fresh placements drawn in the region. A sub-goal not reached within its demo segment's length plus
-    ``goal_slack`` steps is passed over (the fixed scheme moves on every H steps)."""
-    if config.uses_test_set:
-        return rollout_kwargs(config, dataset=config.eval_test_dataset, demos=None)
+    fresh placements drawn in the region or from the region's test-set states (``--learned-starts``).
+    A sub-goal not reached within its demo segment's length plus ``goal_slack`` steps is passed over
+    (the fixed scheme moves on every H steps)."""
     if config.goal_source == "demo":
+        if config.uses_test_set:
+            return rollout_kwargs(config, dataset=config.eval_test_dataset, demos=None)
         return rollout_kwargs(config, dataset=config.dataset, demos=valid)
+    if config.uses_test_set:
+        return rollout_kwargs(config, dataset=config.dataset, demos=train, starts=config.eval_test_dataset)
     return rollout_kwargs(config, dataset=config.dataset, demos=train, placements=config.eval_region)
 
 
