@@ -291,6 +291,41 @@ def test_rollout_selection_keeps_the_epoch_whose_rollouts_did_best():
     assert min(range(9), key=lambda e: log[e]["valid_nll"]) != kept, "not the NLL's choice"
 
 
+def test_the_relative_goal_input_is_the_goal_minus_the_achieved_goal(tmp_path):
+    """--goal-input relative: the policy acts on desired - achieved, standardised by that input's own
+    statistics, exactly as an absolute policy fed the difference; it survives a save and load; it
+    names a new run, except without goals, whose observation it leaves as it is."""
+    import gymnasium as gym
+    import numpy as np
+    import torch
+
+    from gazegoal.training import TrainConfig
+    from gazegoal.training.policy import load_policy, make_policy
+    from gazegoal.training.runs import run_params
+
+    space = gym.spaces.Dict({k: gym.spaces.Box(-10, 10, (3,), np.float32)
+                             for k in ("observation", "achieved_goal", "desired_goal")})
+    generator = torch.Generator().manual_seed(0)
+    x = {k: torch.randn(64, 3, generator=generator) + 2 for k in space.spaces}
+    moved = x | {"desired_goal": x["desired_goal"] - x["achieved_goal"]}
+    actions = gym.spaces.Box(-1, 1, (2,), np.float32)
+    torch.manual_seed(1)
+    relative = make_policy(space, actions, 1, 1e-3, x, relative=True)
+    torch.manual_seed(1)
+    absolute = make_policy(space, actions, 1, 1e-3, moved)
+    mean = relative.get_distribution(x).distribution.mean
+    assert torch.allclose(mean, absolute.get_distribution(moved).distribution.mean)
+    shifted = x | {"desired_goal": x["desired_goal"] + 1}
+    assert not torch.allclose(mean, relative.get_distribution(shifted).distribution.mean), "it sees the goal"
+    relative.save(tmp_path / "policy.zip")
+    assert torch.equal(load_policy(tmp_path / "policy.zip").get_distribution(x).distribution.mean, mean)
+
+    names = {(goals, goal_input): json.dumps(run_params(TrainConfig(goals=goals, goal_input=goal_input)), sort_keys=True)
+             for goals in ("gaze", "none") for goal_input in ("absolute", "relative")}
+    assert names["gaze", "absolute"] != names["gaze", "relative"] and names["none", "absolute"] == names["none", "relative"]
+    assert "goal_input" not in names["gaze", "absolute"], "runs made before the flag keep their names"
+
+
 def test_ema_keeps_the_moving_average_of_the_trained_weights():
     """With --ema the weights validated, selected and kept are the exponential moving average of
     the raw weights after each minibatch (the raw trajectory is the one training without it takes)."""

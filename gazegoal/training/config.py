@@ -36,6 +36,7 @@ RAY_ADDRESSES = ("auto", "HOST:6379", "ray://HOST:10001")
 SELECTIONS = ("rollouts", "nll")  # how the kept epoch is chosen (--select)
 LR_SCHEDULES = ("constant", "cosine")  # --lr-schedule
 LEARNED_STARTS = ("fresh", "test-set")  # --learned-starts
+GOAL_INPUTS = ("absolute", "relative")  # --goal-input
 TEST_SEED = 1_000_000  # the first seed of a test set's collection: past any training collection's
 # the field of TrainConfig that gives each GoalSpec field: flat flags, as run names hash them (runs.py)
 GOAL_FIELDS = {"goals": "goals", "horizon": "horizon", "source": "goal_source", "slack": "goal_slack",
@@ -120,6 +121,9 @@ class TrainConfig:
                           "validated, selected and kept (Diffusion Policy's); 0: the raw weights", added=0.0)
     chunk: int = arg(10, "actions predicted per step (ACT's action chunks); rollouts average their overlap; "
                                "1: a policy SB3 can fine-tune on the env as it is", added=1)
+    goal_input: str = arg("absolute", "what the policy sees of its sub-goal: absolute (the goal vector) | relative (the "
+                                      "goal minus the achieved goal, per dimension); a policy without goals sees neither, "
+                                      "so its run is the same under both", added="absolute")
     goal_noise: float = arg(0.5, "std of Gaussian noise added to training goals, in the goals' own stds", added=0.0)
     valid_fraction: float = arg(VALID_FRACTION, "fraction of the dataset's demos held out for validation and demo goals")
     eval_episodes: int = arg(50, "evaluation rollouts (0: train only)", role=Role.EVALUATION)
@@ -165,7 +169,7 @@ class TrainConfig:
         # goal_images in the flag's words (none for None); GoalSpec checks the rest
         choices = {"task": tuple(TASKS), "control_loop": LOOPS, "goal_images": ("none", *GOAL_IMAGES),
                    "select": SELECTIONS, "lr_schedule": LR_SCHEDULES,
-                   "learned_starts": LEARNED_STARTS}
+                   "learned_starts": LEARNED_STARTS, "goal_input": GOAL_INPUTS}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{flag(name)}: expected one of {', '.join(allowed)}, got {getattr(self, name)!r}")
@@ -222,6 +226,11 @@ class TrainConfig:
         """The run's goals as ``gym.make`` takes them (:data:`GOAL_FIELDS`), the flags' word none as None."""
         values = {field: getattr(self, name) for field, name in GOAL_FIELDS.items()}
         return GoalSpec(**values | {field: None for field in ("images", "clip_pretrained") if values[field] == "none"})
+
+    @property
+    def relative_goal(self) -> bool:
+        """Whether the policy sees its sub-goal relative to the achieved goal (never without goals)."""
+        return self.goal_input == "relative" and self.goals != "none"
 
     def in_regions(self) -> list[TrainConfig]:
         """One configuration per region of ``--eval-placements``: what each evaluation runs and is named by."""

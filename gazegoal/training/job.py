@@ -166,7 +166,8 @@ def train(config: TrainConfig, stages: Stages, probe: gym.Env, action_dim: int, 
               config.goal_images, embed, config.chunk)
     x_train, y_train = relabel(stages.path, stages.train, *scheme)
     x_valid, y_valid = relabel(stages.path, stages.valid, *scheme)
-    policy = make_policy(probe.observation_space, probe.action_space, config.chunk, config.lr, x_train)
+    policy = make_policy(probe.observation_space, probe.action_space, config.chunk, config.lr, x_train,
+                         relative=config.relative_goal)
     writer = None
     if config.tensorboard:
         from torch.utils.tensorboard import SummaryWriter

@@ -4,6 +4,10 @@ likelihood of the expert's actions (or of their next ``chunk`` actions, ACT's ac
 optionally with a cosine-decayed learning rate and an exponential moving average of the weights
 (Diffusion Policy's recipe): the averaged weights are the ones validated, selected and kept.
 
+The sub-goal enters as the wrapper gives it (absolute) or relative to the achieved goal, per
+dimension ``desired_goal - achieved_goal`` (``relative=True``): a goal that says "move 3 cm that
+way" holds when the scene moves, where one that says "go to x" names the training placements.
+
 The policy can be fine-tuned with SB3's PPO or SAC (or SAC + HER on the wrapper's
 ``compute_reward``); behaviour cloning trains only its action head, not its value head.
 """
@@ -35,18 +39,26 @@ class NormalizedExtractor(CombinedExtractor):
     (the bottle's tilt) would otherwise blow up to tens of stds at the first disturbance.
     """
 
-    def __init__(self, observation_space, stats: dict[str, tuple[np.ndarray, np.ndarray]]):
+    def __init__(self, observation_space, stats: dict[str, tuple[np.ndarray, np.ndarray]], relative: bool = False):
         super().__init__(observation_space)
         for key, (mean, std) in stats.items():
             self.register_buffer(f"mean_{key}", torch.as_tensor(mean, dtype=torch.float32))
             self.register_buffer(f"std_{key}", torch.as_tensor(np.maximum(std, STD_FLOOR), dtype=torch.float32))
-        self.keys = list(stats)
+        self.keys, self.relative = list(stats), relative
 
     def forward(self, observations):
-        normalized = dict(observations)
+        normalized = goal_input(observations, self.relative)
         for key in self.keys:
-            normalized[key] = (observations[key] - getattr(self, f"mean_{key}")) / getattr(self, f"std_{key}")
+            normalized[key] = (normalized[key] - getattr(self, f"mean_{key}")) / getattr(self, f"std_{key}")
         return super().forward(normalized)
+
+
+def goal_input(observations: dict, relative: bool) -> dict:
+    """The observations as the policy sees them: with ``relative``, the sub-goal minus the achieved goal."""
+    seen = dict(observations)
+    if relative:
+        seen["desired_goal"] = observations["desired_goal"] - observations["achieved_goal"]
+    return seen
 
 
 def observation_stats(observations: dict[str, torch.Tensor]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -60,11 +72,15 @@ def chunk_space(space: gym.spaces.Box, chunk: int) -> gym.spaces.Box:
 
 
 def make_policy(observation_space: gym.spaces.Dict, action_space: gym.spaces.Box, chunk: int, lr: float,
-                train_inputs: dict[str, torch.Tensor]) -> MultiInputActorCriticPolicy:
+                train_inputs: dict[str, torch.Tensor], relative: bool = False) -> MultiInputActorCriticPolicy:
+    """A policy standardising its inputs (``relative``: the goal relative to the achieved goal) by
+    their statistics over ``train_inputs``."""
+    extractor = {"stats": observation_stats(goal_input(train_inputs, relative))}
+    if relative:  # absent for the absolute input, so such a policy pickles as policies always have
+        extractor["relative"] = True
     return MultiInputActorCriticPolicy(
         observation_space, chunk_space(action_space, chunk), lambda _: lr, net_arch=NET_ARCH,
-        features_extractor_class=NormalizedExtractor,
-        features_extractor_kwargs={"stats": observation_stats(train_inputs)},
+        features_extractor_class=NormalizedExtractor, features_extractor_kwargs=extractor,
     )
 
 

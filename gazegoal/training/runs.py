@@ -50,6 +50,8 @@ def _named(config: TrainConfig, names) -> dict:
 
 def run_params(config: TrainConfig) -> dict:
     shaping = [k for k in asdict(config) if k not in EVALUATION + UNUSED]
+    if not config.relative_goal:  # goals none: the same observation whatever the goal input
+        shaping.remove("goal_input")
     if config.select == "rollouts":
         shaping += SELECTION
     else:
