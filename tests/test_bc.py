@@ -611,7 +611,7 @@ def test_learned_goals_start_from_the_test_sets_states_when_asked(data, test_set
     import numpy as np
 
     from gazegoal import env_id
-    from gazegoal.goals import GoalSpec
+    from gazegoal.goals.schemes import GoalSpec
     from gazegoal.training import TrainConfig
     from gazegoal.training.rollouts import eval_env_kwargs
     from gazegoal.training.runs import evaluation_params
