@@ -86,7 +86,7 @@ class StudyConfig:
 # scheme from the sub-goal predictor)
 STUDY_DEFAULTS = {"goal_source": "demo"}
 # what a setting and a seed fix in each run (and --ray, which is the study's: a run is one task)
-PER_RUN = ("goals", "horizon", "seed", "out", "ray")
+PER_RUN = ("goals", "horizon", "goal_input", "seed", "out", "ray")  # the goal input is a setting's ("gaze relative")
 
 def parse_args(argv: list[str] | None = None) -> tuple[StudyConfig, TrainConfig]:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,

@@ -54,6 +54,8 @@ SETTINGS = {
     "fixed H=20": {"goals": "fixed", "horizon": 20},
     "final": {"goals": "final"},
     "none": {"goals": "none"},
+    # G4 of the generalisation study: gaze sub-goals seen relative to the achieved goal
+    "gaze relative": {"goals": "gaze", "goal_input": "relative"},
 }
 # H1's candidates, the best of which on the validation split is compared with gaze
 FIXED = tuple(name for name, fixes in SETTINGS.items() if fixes["goals"] == "fixed")
@@ -67,8 +69,10 @@ PERTURBATIONS = {**{f"oracle {k:+d}": {"shift": k} for k in (-20, -10, -5, -2, 2
 DOSE_MARGIN = -0.10
 SETTINGS |= {name: {"goals": "gaze"} for name in PERTURBATIONS}
 COPIED = {**SEGMENTER_VARIANTS, **PERTURBATIONS}
-# "all" is docs/hypotheses.md's settings; gaze-w5 (a segmenter ablation) runs only when named
-GROUPS = {"all": [n for n in SETTINGS if n not in (*PERTURBATIONS, "gaze-w5")], "dose": ["oracle", *PERTURBATIONS]}
+# "all" is docs/hypotheses.md's settings; gaze-w5 (a segmenter ablation) and the generalisation
+# study's relative input run only when named
+GROUPS = {"all": [n for n in SETTINGS if n not in (*PERTURBATIONS, "gaze-w5", "gaze relative")],
+          "dose": ["oracle", *PERTURBATIONS]}
 # a goal source of an exploratory question of docs/hypotheses.md: its rows are described on the page,
 # never given a verdict; the hypotheses are tested on the other SOURCES
 EXPLORATORY = {"learned-windows": "E2"}
