@@ -1,4 +1,4 @@
-"""The generalisation study's analysis (gazegoal.study.generalization, train/generalization_page.py): the
+"""The generalisation study's analysis (gazegoal.study.generalization, gazegoal.study.generalization_page): the
 expert rule picks the regions, G1 and G2 pair within and across regions, and train/report.py
 writes the page and its figure beside the first study's."""
 

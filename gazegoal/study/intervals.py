@@ -35,6 +35,7 @@ import numpy as np
 CONFIDENCE = 0.97  # two-sided, calibrated (above): a one-sided verdict errs at most ERROR
 ERROR = 0.025  # the verdict rule's one-sided error rate, as docs/hypotheses.md fixed it
 ALPHA = (1 - CONFIDENCE) / 2  # the one-sided level each verdict is read at (a Holm-adjusted p against it)
+LEVEL = f"{CONFIDENCE:.0%}".replace("%", " %")  # the paired intervals' level, as the pages print it
 RESAMPLES = 10_000  # the first interval's bootstrap resamples
 
 

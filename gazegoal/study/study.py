@@ -106,6 +106,13 @@ SIDE_STUDIES = {
 }
 
 
+def side_of(results: Path) -> str:
+    """The side study a results folder holds, as its name's suffix (``-100demos`` for
+    ``docs/results-100demos``); "" for the study's own folder (``docs/results``)."""
+    name = Path(results).name
+    return name.removeprefix("results") if name.startswith("results-") else ""
+
+
 def key(setting: str) -> str:
     """A setting's name in flags and file names: spaces and '=' dropped (fixedH10, oracle+5)."""
     return setting.replace(" ", "").replace("=", "")
@@ -202,6 +209,7 @@ def load_episode_rows(results: Path) -> list[dict]:
 
 
 def load_runs(results: Path) -> list[dict]:
+    """Every run's row under ``results`` (``<task>/runs.csv``: RUN_FIELDS, as the file has them)."""
     return [row for path in sorted(Path(results).glob("*/runs.csv")) if path.parent.name in TASKS for row in _read(path)]
 
 
