@@ -28,3 +28,12 @@ def test_public_api():
         value = getattr(gazegoal, name)
         if isinstance(value, type):
             assert value.__doc__, f"gazegoal.{name} has no docstring"
+
+
+def test_the_studys_public_api():
+    """gazegoal.study's names (its docstring's API) resolve, each a documented function."""
+    import gazegoal.study
+
+    for name in gazegoal.study.__all__:
+        assert callable(getattr(gazegoal.study, name)) and getattr(gazegoal.study, name).__doc__, name
+    assert set(gazegoal.study.__all__) <= set(dir(gazegoal.study))

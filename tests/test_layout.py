@@ -110,16 +110,27 @@ def test_no_function_over_80_lines():
                 assert node.end_lineno - node.lineno < 80, f"{path.relative_to(ROOT)}: {node.name}"
 
 
+def test_the_study_scripts_are_thin():
+    """compare.py, report.py and expert_regions.py hold their flags and a main that calls
+    gazegoal.study (issue 43, item 6): one dataclass of arguments, their parsing, no logic of their own."""
+    for script in ("compare.py", "report.py", "expert_regions.py"):
+        tree = ast.parse((ROOT / "train" / script).read_text())
+        classes = [node.name for node in tree.body if isinstance(node, ast.ClassDef)]
+        functions = {node.name for node in tree.body if isinstance(node, ast.FunctionDef)}
+        assert len(classes) == 1 and functions <= {"parse", "parse_args", "main"}, (script, classes, functions)
+
+
 @pytest.mark.parametrize("code, absent", [
     ("import gazegoal.segmentation.segment", ("h5py", "torch")),
     ("import gazegoal.training.config", ("robosuite", "mujoco", "torch")),
     ("import gazegoal.goals.schemes", ("robosuite", "torch")),
     ("sys.argv = ['report.py', '--help']; runpy.run_path('train/report.py', run_name='__main__')",
      ("torch", "robosuite")),
+    ("import gazegoal.study; gazegoal.study.write_pages, gazegoal.study.load_episode_rows", ("torch", "robosuite")),
 ])
 def test_light_imports(code, absent):
     """In a fresh process: the segmenter without h5py, a config without the simulator, the report
-    (its --help) without torch."""
+    (its --help, and the study's pages from Python) without torch."""
     probe = (f"import runpy, sys\nsys.path.insert(0, 'train')\ntry:\n    {code}\nexcept SystemExit:\n    pass\n"
              f"print(sorted(set({absent!r}) & set(sys.modules)))")
     result = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=ROOT, check=False)
