@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gazegoal.study.generalization import comparisons, drop, expert_verdict, usable_regions
+from gazegoal.study.generalization import RELATIVE, chosen_gaze, comparisons, drop, expert_verdict, usable_regions
 from gazegoal.study.study import load_episode_rows, write_run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -71,6 +71,26 @@ def test_the_expert_rule_reads_each_region_against_the_training_region():
     assert expert_verdict(80, 100, 95, 95) == "no", "20 failures where training, 5 seeds left, can fail at most 5"
     assert expert_verdict(40, 50, 50, 50) == "open (50 of 100 seeds)"
     assert usable_regions([r for r in rows if r["region"] != "train"], "OpenCap") == [], "no reference, no region"
+
+
+def test_the_relative_input_is_chosen_on_selection_and_compared_in_g4():
+    """The relative input is chosen where its selection successes, summed exactly over the seeds both
+    inputs have, beat the absolute one's (a tie keeps gaze); G4 pairs it with gaze in each region."""
+    def runs(relative: list[str]) -> list[dict]:
+        return [{"task": "OpenCap", "setting": setting, "goal_source": "demo", "seed": seed, "select_success": score,
+                 "select_progress": "1"} for setting, scores in (("gaze", ["0.7", "0.8", "0.9"]), (RELATIVE, relative))
+                for seed, score in enumerate(scores)]
+
+    assert chosen_gaze(runs(["0.8", "0.8", "0.9"]), "OpenCap") == RELATIVE
+    assert chosen_gaze(runs(["0.9", "0.7", "0.8"]), "OpenCap") == "gaze", "a tie keeps the absolute input"
+    assert chosen_gaze(runs(["1.0"]), "OpenCap") == RELATIVE, "over the seeds both have: 1.0 against 0.7"
+    assert chosen_gaze(runs([]), "MoveFlask") == "gaze"
+
+    rows = [{"task": "OpenCap", "setting": setting, "goal_source": "demo", "seed": seed, "episode": i,
+             "initial_state": i, "success": success, "region": "y-4cm"}
+            for seed in range(3) for i in range(10) for setting, success in ((RELATIVE, i < 8), ("gaze", i < 3))]
+    (g4,) = [c for c in comparisons(rows, "OpenCap", "demo", ["y-4cm"]) if c.hypothesis == "G4"]
+    assert np.isclose(g4.interval.mean, 0.5) and g4.interval.seeds == 3
 
 
 def test_report_writes_the_generalisation_page_beside_the_study(tmp_path):

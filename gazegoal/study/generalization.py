@@ -9,12 +9,13 @@ there are its own rather than the scene's (docs/hypotheses.md, the expert rule a
 
 * **G1**: gaze - none, paired by training seed and initial state;
 * **G2**: seed s's (gaze - none) outside minus its (gaze - none) in the training region: whether
-  gaze loses less than no goals when the scene moves (the interaction).
+  gaze loses less than no goals when the scene moves (the interaction);
+* **G4**: gaze on the relative goal input - gaze on the absolute one.
 
-Each is a family over the outside regions: Holm's correction within it, each direction read
-against :data:`~gazegoal.study.intervals.ALPHA`, as the first study does. G3, G4 and R1 need runs that
-have not been made (the fixed horizon chosen under each goal source, the relative goal input,
-mid-task starts).
+"gaze" in G1 and G2 is the input :func:`chosen_gaze` picks on the training region's selection
+rollouts. Each hypothesis is a family over the outside regions: Holm's correction within it, each
+direction read against :data:`~gazegoal.study.intervals.ALPHA`, as the first study does. G3 and R1
+need runs that have not been made (the fixed horizon chosen under each goal source, mid-task starts).
 
 >>> expert_verdict(91, 100, 95, 100), expert_verdict(89, 100, 95, 100), expert_verdict(40, 40, 40, 40)
 ('yes', 'no', 'open (40 of 100 seeds)')
@@ -30,11 +31,24 @@ from gazegoal.envs.placements import TRAIN
 from gazegoal.training.success import wilson
 
 from .intervals import ALPHA, Interval, holm, seed_interval, verdict
-from .study import paired, successes
+from .study import paired, selection_scores, successes
 
 MARGIN, FULL = 5, 100  # a region is used where the expert fails on at most 5 more of 100 seeds than in training
 SEEDS = {"OpenCap": 5, "WrapCandy": 5, "MoveFlask": 3}  # the design's training seeds per task
-HYPOTHESES = {"G1": "gaze - none outside", "G2": "(gaze - none) outside - (gaze - none) in training"}
+HYPOTHESES = {"G1": "gaze - none outside", "G2": "(gaze - none) outside - (gaze - none) in training",
+              "G4": "gaze relative - gaze outside"}
+RELATIVE = "gaze relative"  # the study's setting of gaze sub-goals on the relative goal input
+
+
+def chosen_gaze(runs: list[dict], task: str) -> str:
+    """The gaze setting of G1 and G2 on ``task`` (docs/hypotheses.md, fixed 2026-12-23): :data:`RELATIVE`
+    where the kept epochs' selection successes (``runs.csv``), summed exactly over the training seeds
+    both inputs have, exceed the absolute input's; "gaze" on a tie or without relative runs."""
+    scores = selection_scores(runs, task, ("gaze", RELATIVE))
+    seeds = scores.get("gaze", {}).keys() & scores.get(RELATIVE, {}).keys()
+    if seeds and sum(scores[RELATIVE][s][0] for s in seeds) > sum(scores["gaze"][s][0] for s in seeds):
+        return RELATIVE
+    return "gaze"
 
 
 def expert_verdict(successes_: int, seeds: int, train_successes: int, train_seeds: int) -> str:
@@ -116,15 +130,19 @@ class Comparison:
         return "supported" if self.holm_above < ALPHA else "refuted" if self.holm_below < ALPHA else "undetermined"
 
 
-def comparisons(rows: list[dict], task: str, goal_source: str, outside: list[str]) -> list[Comparison]:
-    """G1 and G2 in each region of ``outside`` where gaze and none have both run (G2: in the training
-    region too, on the seeds all four evaluations share), Holm-corrected within each hypothesis."""
-    inside = paired(rows, task, goal_source, "gaze", "none")
+def comparisons(rows: list[dict], task: str, goal_source: str, outside: list[str], gaze: str = "gaze") -> list[Comparison]:
+    """G1 and G2 (``gaze`` against none) and G4 (the relative input against the absolute) in each
+    region of ``outside`` where both sides have run (G2: in the training region too, on the seeds all
+    four evaluations share), Holm-corrected within each hypothesis."""
+    inside = paired(rows, task, goal_source, gaze, "none")
     out = []
     for hypothesis in HYPOTHESES:
         family = []
         for name in outside:
-            away = paired(rows, task, goal_source, "gaze", "none", name)
+            if hypothesis == "G4":
+                away = paired(rows, task, goal_source, RELATIVE, "gaze", name)
+            else:
+                away = paired(rows, task, goal_source, gaze, "none", name)
             if hypothesis == "G2":
                 away = {s: np.array([away[s].mean() - inside[s].mean()]) for s in away if s in inside}
             if away:

@@ -277,14 +277,15 @@ def paired(rows: list[dict], task: str, goal_source: str, a: str, b: str, region
     return diffs
 
 
-def selection_scores(runs: list[dict], task: str) -> dict[str, dict[int, tuple[Fraction, Fraction]]]:
-    """Per fixed horizon that has run on ``task``, per training seed, its kept checkpoint's selection
-    success and sub-tasks done (validation demos with their own goals, never the test episodes), as
+def selection_scores(runs: list[dict], task: str,
+                     settings: tuple[str, ...] = FIXED) -> dict[str, dict[int, tuple[Fraction, Fraction]]]:
+    """Per setting of ``settings`` (the fixed horizons) that has run on ``task``, per training seed,
+    its kept checkpoint's selection success and sub-tasks done (validation demos with their own goals, never the test episodes), as
     exact fractions of the selection's own counts, so that equal scores compare equal. A seed counts
     once: its learned-goal row evaluates the same policy as its demo-goal row."""
     scores: dict[str, dict[int, tuple[Fraction, Fraction]]] = {}
     for r in runs:
-        if r["task"] == task and r["setting"] in FIXED and r["select_success"] not in ("", None):
+        if r["task"] == task and r["setting"] in settings and r["select_success"] not in ("", None):
             scores.setdefault(r["setting"], {})[int(r["seed"])] = (Fraction(str(r["select_success"])),
                                                                    Fraction(str(r["select_progress"])))
     return scores
