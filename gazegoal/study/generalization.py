@@ -31,13 +31,12 @@ from gazegoal.envs.placements import TRAIN
 from gazegoal.training.success import wilson
 
 from .intervals import ALPHA, Interval, holm, seed_interval, verdict
-from .study import paired, selection_scores, successes
+from .study import RELATIVE, paired, selection_scores, successes
 
 MARGIN, FULL = 5, 100  # a region is used where the expert fails on at most 5 more of 100 seeds than in training
 SEEDS = {"OpenCap": 5, "WrapCandy": 5, "MoveFlask": 3}  # the design's training seeds per task
 HYPOTHESES = {"G1": "gaze - none outside", "G2": "(gaze - none) outside - (gaze - none) in training",
               "G4": "gaze relative - gaze outside"}
-RELATIVE = "gaze relative"  # the study's setting of gaze sub-goals on the relative goal input
 
 
 def chosen_gaze(runs: list[dict], task: str) -> str:

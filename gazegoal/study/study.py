@@ -43,6 +43,7 @@ RUN_FIELDS = ("task", "setting", "goal_source", "seed", "run", "kept_epoch", "se
               "trained_on", "evaluated_on")
 # the lines around the headline table that train/report.py writes into the project's README
 HEADLINE = ("<!-- headline: train/report.py writes the table below; do not edit by hand -->", "<!-- /headline -->")
+RELATIVE = "gaze relative"  # the generalisation study's gaze sub-goals on the relative goal input (G4)
 # the study's settings: what each fixes in its runs (TrainConfig fields), in the order pages list them
 SETTINGS = {
     "gaze": {"goals": "gaze"},
@@ -54,8 +55,7 @@ SETTINGS = {
     "fixed H=20": {"goals": "fixed", "horizon": 20},
     "final": {"goals": "final"},
     "none": {"goals": "none"},
-    # G4 of the generalisation study: gaze sub-goals seen relative to the achieved goal
-    "gaze relative": {"goals": "gaze", "goal_input": "relative"},
+    RELATIVE: {"goals": "gaze", "goal_input": "relative"},
 }
 # H1's candidates, the best of which on the validation split is compared with gaze
 FIXED = tuple(name for name, fixes in SETTINGS.items() if fixes["goals"] == "fixed")
@@ -71,7 +71,7 @@ SETTINGS |= {name: {"goals": "gaze"} for name in PERTURBATIONS}
 COPIED = {**SEGMENTER_VARIANTS, **PERTURBATIONS}
 # "all" is docs/hypotheses.md's settings; gaze-w5 (a segmenter ablation) and the generalisation
 # study's relative input run only when named
-GROUPS = {"all": [n for n in SETTINGS if n not in (*PERTURBATIONS, "gaze-w5", "gaze relative")],
+GROUPS = {"all": [n for n in SETTINGS if n not in (*PERTURBATIONS, "gaze-w5", RELATIVE)],
           "dose": ["oracle", *PERTURBATIONS]}
 # a goal source of an exploratory question of docs/hypotheses.md: its rows are described on the page,
 # never given a verdict; the hypotheses are tested on the other SOURCES
