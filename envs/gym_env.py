@@ -46,7 +46,7 @@ class TaskEnv(gym.Env):
             {k: gym.spaces.Box(-np.inf, np.inf, v.shape, np.float32) for k, v in obs.items()}
         )
         self.action_space = gym.spaces.Box(-1.0, 1.0, (self.task.action_dim,), np.float32)
-        self.goal_spec = dict(self.task.goal_spec)
+        self.goal_tolerances = dict(self.task.goal_tolerances)
         self.gripper_dims = GRIPPER_DIMS
 
     def _observe(self) -> dict:

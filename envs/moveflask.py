@@ -55,7 +55,7 @@ class MoveFlask(DualArmTask):
     placement = PLACEMENT
     placement_shift = "rack_y"  # the flask stands in the rack: it moves with it
     placement_yaws = ("rack_yaw",)
-    goal_spec = {
+    goal_tolerances = {
         "robot0_eef_pos": 0.02,
         "robot1_eef_pos": 0.03,
         "robot0_gripper_qpos": 0.01,

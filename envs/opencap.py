@@ -66,7 +66,7 @@ class OpenCap(DualArmTask):
     placement = PLACEMENT
     placement_shift = "bottle_y"  # the bottle's yaw spans the whole turn: no yaw region
     # goal space: observation key -> tolerance (max abs difference) for "reached"
-    goal_spec = {
+    goal_tolerances = {
         "robot0_eef_pos": 0.03,
         "robot1_eef_pos": 0.03,
         "robot0_gripper_qpos": 0.01,

@@ -67,7 +67,7 @@ class WrapCandy(DualArmTask):
     placement = PLACEMENT
     placement_shift = "sheet_y"  # the candy keeps its gap to the sheet: both move
     placement_yaws = ("sheet_yaw", "candy_yaw")
-    goal_spec = {
+    goal_tolerances = {
         "robot0_eef_pos": 0.03,
         "robot1_eef_pos": 0.03,
         "robot0_gripper_qpos": 0.01,

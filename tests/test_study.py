@@ -325,7 +325,7 @@ def test_the_dose_responses_zero_shift_is_the_oracle(dataset, tmp_path):
     data = tmp_path / "opencap.hdf5"
     data.write_bytes(dataset[0].read_bytes())
     write_perturbed_oracle(data, shift=0)
-    space = GoalSpace.from_spec(OpenCap.goal_spec)
+    space = GoalSpace.from_tolerances(OpenCap.goal_tolerances)
     (oracle, _), (unmoved, skipped) = load_episodes(data, space, "oracle"), load_episodes(data, space, "gaze")
     assert skipped == 0 and [e.name for e in unmoved] == [e.name for e in oracle]
     for ours, theirs in zip(unmoved, oracle):

@@ -17,7 +17,7 @@ from gazegoal.goals.schemes import (GoalSpace, GoalSpec, GoalSpecError, boundari
                                      segment_ends)
 from gazegoal.envs.opencap import OpenCap
 
-SPACE = GoalSpace.from_spec(OpenCap.goal_spec)
+SPACE = GoalSpace.from_tolerances(OpenCap.goal_tolerances)
 
 
 def test_goal_indices_per_scheme():

@@ -3,7 +3,7 @@ vector per frame, its sub-task boundaries under a goal scheme, its initial simul
 optionally the image goals of its goal frames.
 
     >>> from gazegoal.goals.schemes import GoalSpace
-    >>> space = GoalSpace.from_spec({"robot0_eef_pos": 0.02})
+    >>> space = GoalSpace.from_tolerances({"robot0_eef_pos": 0.02})
     >>> load_episodes("missing.hdf5", space, "oracle")
     Traceback (most recent call last):
     ...

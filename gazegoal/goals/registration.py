@@ -57,7 +57,7 @@ def make_env(
         import_before_rendering(clip=True)
     base = TaskEnv(task, image_size=image_size, render_mode=render_mode, control_loop=control_loop,
                    placements=placements)
-    space = GoalSpace.from_spec(base.goal_spec)
+    space = GoalSpace.from_tolerances(base.goal_tolerances)
     source = None
     if starts is None and goal.goals == "none" and dataset is not None and goal.source == "demo":
         starts, names = dataset, demos

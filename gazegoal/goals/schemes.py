@@ -42,7 +42,7 @@ DEFAULT_SLACK = 10
 class GoalSpace:
     """Which observation keys make a goal, and how close counts as reached (per key, max-abs).
 
-        >>> space = GoalSpace.from_spec({"robot0_eef_pos": 0.02, "robot0_gripper": 0.5})
+        >>> space = GoalSpace.from_tolerances({"robot0_eef_pos": 0.02, "robot0_gripper": 0.5})
         >>> obs = {"robot0_eef_pos": np.array([0.1, 0.2, 0.9]), "robot0_gripper": np.array([1.0])}
         >>> space.vector(obs)
         array([0.1, 0.2, 0.9, 1. ], dtype=float32)
@@ -54,8 +54,9 @@ class GoalSpace:
     tolerances: tuple[float, ...]
 
     @classmethod
-    def from_spec(cls, spec: dict[str, float]) -> "GoalSpace":
-        return cls(tuple(spec), tuple(float(v) for v in spec.values()))
+    def from_tolerances(cls, tolerances: dict[str, float]) -> "GoalSpace":
+        """The space of a task's ``goal_tolerances``: observation key -> how close counts as reached."""
+        return cls(tuple(tolerances), tuple(float(v) for v in tolerances.values()))
 
     def sizes(self, obs: dict) -> list[int]:
         return [int(np.asarray(obs[k]).shape[-1]) for k in self.keys]

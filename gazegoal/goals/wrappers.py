@@ -201,7 +201,7 @@ class SubgoalWrapper(EntryPointWrapper):
 
         >>> from gazegoal.envs.gym_env import TaskEnv      # or any env with Dict observations
         >>> base = TaskEnv("OpenCap")
-        >>> space = GoalSpace.from_spec(base.goal_spec)
+        >>> space = GoalSpace.from_tolerances(base.goal_tolerances)
         >>> first, _ = base.reset(seed=0)
         >>> goals = np.repeat(space.vector(first)[None], 20, axis=0)
         >>> demo = Episode("demo_0", goals, boundaries=np.array([0, 1, 20]))
