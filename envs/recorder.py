@@ -10,6 +10,11 @@ noise of that std (action units; 1 = 5 cm a step) while the expert, which re-rea
 step, corrects for it. ``actions`` holds what was executed (replaying them from the first state
 reproduces the demo); ``expert_actions`` the expert's clean commands, the labels to clone: the
 demos then show how to recover from the small errors a cloned policy makes.
+
+``control_loop`` is the loop the physics ran under (:mod:`envs.control`). The lean and stock loops
+give robosuite's trajectories bit for bit, so their files are one family and record no loop; the
+fast loop's torques equal robosuite's to rounding only, so its demos are other demos (the same for a
+seed on one machine, tested) and its file says so (``data`` attribute ``control_loop``).
 """
 
 from __future__ import annotations
@@ -34,7 +39,7 @@ from gazegoal.data.files import no_room, set_aside
 from gazegoal.data.machine import numerics, numerics_path, on_pinned_path
 
 from .base import CONTROL_FREQ, NOMINAL_FRAME, POSITION_DIMS
-from .control import DEFAULT_LOOP, EXACT_LOOPS
+from .control import DEFAULT_LOOP, EXACT_LOOPS, check_loop
 from .expert import Expert
 from .oracle import GazeOracle, OperatorProfile, operator_profile
 from .placements import TRAIN, region
@@ -177,6 +182,17 @@ def _check_resumable(out: Path, meta: dict) -> None:
             stored = data.attrs.get(key, TRAIN if key == "placements" else None)  # files before regions: train
             if stored is not None and str(stored) != str(meta[key]):
                 raise DatasetError(f"{out}: cannot resume: it was collected with {key}={stored}, not {meta[key]}")
+        stored, wanted = recorded_loop(data), meta.get("control_loop", EXACT)
+        if stored != wanted:
+            raise DatasetError(f"{out}: cannot resume: it was collected under the {stored} control loop, not {wanted}")
+
+
+EXACT = " or ".join(EXACT_LOOPS)  # what a file without a control_loop attribute was collected under
+
+
+def recorded_loop(data: h5py.Group) -> str:
+    """The control loop a dataset's ``data`` group was collected under: ``fast``, or lean-or-stock."""
+    return str(data.attrs.get("control_loop", EXACT))
 
 
 def _check_numerics(out: Path, path: str) -> None:
@@ -216,13 +232,11 @@ def collect(
 ) -> dict:
     """Collect ``demos`` successful demonstrations into ``out``; returns a summary.
 
-    ``control_loop`` is one of the loops that reproduce robosuite's trajectories bit for bit
-    (:data:`~envs.control.EXACT_LOOPS`), so a dataset depends on its seeds alone, never on how fast
-    it was simulated. ``placements`` names the region the scenes are drawn from (:mod:`envs.placements`).
+    ``control_loop`` is the physics loop; the exact ones (:data:`~envs.control.EXACT_LOOPS`) write the
+    same file, recorded as no loop at all, so a dataset made before the fast loop was allowed is one
+    of theirs. ``placements`` names the region the scenes are drawn from (:mod:`envs.placements`).
     """
-    if control_loop not in EXACT_LOOPS:
-        raise ValueError(f"control_loop: expected one of {', '.join(EXACT_LOOPS)} (datasets are recorded "
-                         f"with robosuite's own torques), got {control_loop!r}")
+    check_loop(control_loop)
     checks = [  # (flag, value, holds, what is accepted)
         ("--demos", demos, demos >= 1, "an integer >= 1"),
         ("--seed", seed, seed >= 0, "an integer >= 0"),
@@ -252,6 +266,8 @@ def collect(
         "action_noise": float(action_noise),
         "placements": placements,
     }
+    if control_loop not in EXACT_LOOPS:
+        meta["control_loop"] = control_loop
     with writing(out, create=True):  # before anything is moved aside or appended: a second collection is refused
         if resume and out.exists():
             _check_resumable(out, meta)

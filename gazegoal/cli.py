@@ -8,6 +8,7 @@ from dataclasses import fields
 from pathlib import Path
 
 from . import logs
+from .constants import DEFAULT_LOOP, LOOPS
 from .export import SUBTASK_SOURCES
 from .segmentation.experiments import (ABLATIONS, POSITION_ONLY, SWEEP_THETA_POS, SWEEP_WINDOWS, ablate,
                                        format_table, sweep, write_rows)
@@ -39,6 +40,7 @@ def _collect(args) -> int:
         action_noise=args.action_noise,
         profile=args.operator,
         placements=args.placements,
+        control_loop=args.control_loop,
     )
     print(
         f"wrote {summary['demos']} {args.task} demos to {summary['out']} "
@@ -231,6 +233,9 @@ def _add_collect(p: argparse.ArgumentParser) -> None:
                    help="std of the noise on executed position commands (DART); labels stay clean")
     p.add_argument("--placements", default=TRAIN, metavar="NAME",
                    help="the region scenes are drawn from (gazegoal.envs.placements; default train, the training ranges)")
+    p.add_argument("--control-loop", default=DEFAULT_LOOP, choices=LOOPS,
+                   help="physics substeps: lean or stock (robosuite's trajectories bit for bit, one family of files) | "
+                        "fast (compiled, equal to rounding: other demos, recorded as such)")
     p.set_defaults(func=_collect)
 
 

@@ -1,9 +1,12 @@
 """The control loops against robosuite's own, on every task: the lean loop bit for bit, the fast
-loop's torques to rounding, and the expert still succeeding under the fast loop."""
+loop's torques to rounding, the expert still succeeding under the fast loop, and the fast loop's
+datasets a family of their own that a seed reproduces."""
 
+import h5py
 import numpy as np
 import pytest
 
+from gazegoal.data.dataset import DatasetError
 from gazegoal.envs.control import ControlLoop
 from gazegoal.envs.expert import Expert
 from gazegoal.envs.oracle import GazeOracle, operator_profile
@@ -95,12 +98,35 @@ def test_expert_succeeds_under_the_fast_loop(task):
 def test_bad_loop_and_action_are_refused(tmp_path):
     with pytest.raises(ValueError, match="control_loop: expected one of lean, fast, stock, got 'quick'"):
         make_task("OpenCap", control_loop="quick")
-    with pytest.raises(ValueError, match="datasets are recorded with robosuite's own torques"):
-        collect("OpenCap", demos=1, seed=0, out=tmp_path / "d.hdf5", control_loop="fast")
     env = make_task("OpenCap")
     env.reset()
     with pytest.raises(ValueError, match=r"action: expected shape \(14,\), got \(13,\)"):
         env.step(np.zeros(13))
+
+
+def arrays(path) -> dict:
+    with h5py.File(path) as f:
+        out = {}
+        f["data"].visititems(lambda name, obj: out.__setitem__(name, obj[()]) if isinstance(obj, h5py.Dataset) else None)
+        return out
+
+
+def test_fast_loop_datasets_are_their_own_family_and_a_seed_reproduces_them(tmp_path):
+    paths = {name: tmp_path / f"{name}.hdf5" for name in ("fast", "again", "lean")}
+    collect("OpenCap", demos=2, seed=0, out=paths["fast"], control_loop="fast")
+    collect("OpenCap", demos=2, seed=0, out=paths["again"], control_loop="fast", workers=2)
+    collect("OpenCap", demos=1, seed=0, out=paths["lean"])
+    fast, again, lean = (arrays(p) for p in paths.values())
+    assert fast.keys() == again.keys()
+    for key in fast:
+        np.testing.assert_array_equal(fast[key], again[key], err_msg=key)
+    with h5py.File(paths["fast"]) as f, h5py.File(paths["lean"]) as g:
+        assert f["data"].attrs["control_loop"] == "fast" and "control_loop" not in g["data"].attrs
+    assert not np.array_equal(fast["demo_0/states"], lean["demo_0/states"]), "the fast loop's demos are other demos"
+    with pytest.raises(DatasetError, match="collected under the fast control loop, not lean or stock"):
+        collect("OpenCap", demos=3, seed=0, out=paths["fast"], resume=True)
+    with pytest.raises(DatasetError, match="collected under the lean or stock control loop, not fast"):
+        collect("OpenCap", demos=2, seed=0, out=paths["lean"], resume=True, control_loop="fast")
 
 
 def test_unsupported_controller_is_refused():

@@ -25,7 +25,7 @@ import math
 from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 
-from gazegoal.constants import DEFAULT_LOOP, LOOPS, VALID_FRACTION, parse_size
+from gazegoal.constants import DEFAULT_LOOP, EXACT_LOOPS, LOOPS, VALID_FRACTION, parse_size
 from gazegoal.envs.placements import REGIONS, TRAIN, regions
 from gazegoal.envs.tasks import TASKS, task_class
 from gazegoal.goals.schemes import DEFAULT_HORIZON, DEFAULT_SLACK, GOAL_IMAGES, SCHEMES, GoalSpec, GoalSpecError
@@ -43,14 +43,20 @@ GOAL_FIELDS = {"goals": "goals", "horizon": "horizon", "source": "goal_source", 
                "images": "goal_images", "clip_pretrained": "clip_pretrained"}
 
 
-def default_dataset(task: str, demos: int) -> str:
-    """Where a run's demos are collected when no dataset is named."""
-    return f"data/{task.lower()}-{demos}.hdf5"
+def _loop_suffix(control_loop: str) -> str:
+    """The fast loop's demos are other demos (its torques round differently): files of their own."""
+    return "" if control_loop in EXACT_LOOPS else f"-{control_loop}"
 
 
-def default_test_dataset(task: str, demos: int) -> str:
+def default_dataset(task: str, demos: int, control_loop: str = DEFAULT_LOOP) -> str:
+    """Where a run's demos are collected when no dataset is named (``data/opencap-200.hdf5``;
+    ``data/opencap-200-fast.hdf5`` under the fast loop)."""
+    return f"data/{task.lower()}-{demos}{_loop_suffix(control_loop)}.hdf5"
+
+
+def default_test_dataset(task: str, demos: int, control_loop: str = DEFAULT_LOOP) -> str:
     """Where a task's test demos are collected (from :data:`TEST_SEED`) when no test set is named."""
-    return f"data/{task.lower()}-test-{demos}.hdf5"
+    return f"data/{task.lower()}-test-{demos}{_loop_suffix(control_loop)}.hdf5"
 
 
 def region_test_dataset(test_dataset: str, region: str) -> str:
@@ -143,8 +149,9 @@ class TrainConfig:
     test_dataset: str = arg("", "that test set; default data/<task>-test-<test-demos>.hdf5, collected from seed "
                                 f"{TEST_SEED} when missing", role=Role.TEST_SET)
     max_steps: int = arg(0, "episode step limit; 0: the task's registered limit", role=Role.ROLLOUTS)
-    control_loop: str = arg(DEFAULT_LOOP, "physics substeps: lean (robosuite's torques bit for bit) | "
-                                          "fast (compiled, equal to rounding) | stock (robosuite's loop)",
+    control_loop: str = arg(DEFAULT_LOOP, "physics substeps of the rollouts and of the default datasets' collection: "
+                                          "lean (robosuite's torques bit for bit) | fast (compiled, equal to rounding: "
+                                          "its own data/<task>-<demos>-fast.hdf5) | stock (robosuite's loop)",
                             role=Role.ROLLOUTS, added="lean")
     workers: int = arg(2, "processes for collection and evaluation", role=Role.IGNORED)
     binary_gripper: bool = arg(True, "threshold the cloned gripper command at 0 (the demos' are +-1)",
@@ -164,8 +171,8 @@ class TrainConfig:
     debug: bool = arg(False, "an error's full traceback instead of its one line", role=Role.IGNORED)
 
     def __post_init__(self):
-        self.dataset = self.dataset or default_dataset(self.task, self.demos)
-        self.test_dataset = self.test_dataset or default_test_dataset(self.task, self.test_demos)
+        self.dataset = self.dataset or default_dataset(self.task, self.demos, self.control_loop)
+        self.test_dataset = self.test_dataset or default_test_dataset(self.task, self.test_demos, self.control_loop)
         # goal_images in the flag's words (none for None); GoalSpec checks the rest
         choices = {"task": tuple(TASKS), "control_loop": LOOPS, "goal_images": ("none", *GOAL_IMAGES),
                    "select": SELECTIONS, "lr_schedule": LR_SCHEDULES,

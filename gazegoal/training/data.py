@@ -66,7 +66,7 @@ def _ensure_collected(config: TrainConfig, path: Path, demos: int, seed: int, fl
     # the file depends on the seeds alone, never on the workers: as many as there are cores
     collect(config.task, demos=demos, seed=seed, out=path, workers=min(config.workers, os.cpu_count() or 1),
             action_noise=config.action_noise, image_size=tuple(image_size) if image_size else None,
-            resume=path.exists(), placements=placements)
+            resume=path.exists(), placements=placements, control_loop=config.control_loop)
 
 
 def ensure_dataset(config: TrainConfig) -> Path:
@@ -74,8 +74,8 @@ def ensure_dataset(config: TrainConfig) -> Path:
     default file was cut short; its demos are the training region's, which evaluations measure
     their distance from."""
     path = Path(config.dataset)
-    _ensure_collected(config, path, config.demos, config.seed, "--dataset", default_dataset(config.task, config.demos),
-                      TRAIN)
+    default = default_dataset(config.task, config.demos, config.control_loop)
+    _ensure_collected(config, path, config.demos, config.seed, "--dataset", default, TRAIN)
     return path
 
 
@@ -131,7 +131,8 @@ def ensure_test_dataset(config: TrainConfig, segmentation: dict) -> Path:
     parameters. Outside the training region a shared seed would still be a shared placement in
     part: a region draws what it does not move as the training region does from the same seed."""
     path = Path(config.eval_test_dataset)
-    default = region_test_dataset(default_test_dataset(config.task, config.test_demos), config.eval_region)
+    default = region_test_dataset(default_test_dataset(config.task, config.test_demos, config.control_loop),
+                                  config.eval_region)
     _ensure_collected(config, path, config.test_demos, TEST_SEED, "--test-dataset", default, config.eval_region)
     shared = set(demo_seeds(path).values()) & set(demo_seeds(Path(config.dataset)).values())
     if shared:
