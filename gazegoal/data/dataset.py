@@ -3,8 +3,9 @@
 Layout of a gazegoal dataset (robomimic's, see its docs)::
 
     data                      attrs: total, env_args (JSON: robomimic's env metadata), task, seed,
-                                     operator (JSON), action_noise, nominal_frame [W, H],
-                                     control_freq, attempts, failures
+                                     operator (JSON), action_noise, placements, nominal_frame [W, H],
+                                     control_freq, attempts, failures, numerics (JSON),
+                                     control_loop (``fast`` only: the demos of the compiled loop)
     data/demo_<i>             attrs: num_samples, seed, model_file, complete, machine (JSON)
         states    (T, S)      MuJoCo flattened state before each action
         actions   (T, 14)     float64, as executed, per arm: dx dy dz, axis-angle, gripper
@@ -20,7 +21,8 @@ Layout of a gazegoal dataset (robomimic's, see its docs)::
         subtask_boundaries    [0, b1, ..., T] written by ``gazegoal segment`` (attrs: parameters)
     mask/train, mask/valid    demo names (bytes) of the default split (:func:`split_demos`)
 
-Replaying ``actions`` from ``states[0]`` in a fresh environment reproduces ``states`` bit for bit.
+Replaying ``actions`` from ``states[0]`` in a fresh environment under the file's control loop
+reproduces ``states`` bit for bit.
 A demo is written under ``unfinished/`` and moved into ``data/`` whole, then the file is flushed:
 an interrupted collection keeps every finished demo, and a half-written one is never in ``data/``.
 """
