@@ -30,7 +30,7 @@ from robosuite.utils.observables import Observable
 from gazegoal.constants import IMAGE_SIZE, NOMINAL_FRAME, check_image_size  # gaze is stored in pixels of NOMINAL_FRAME
 
 from .control import DEFAULT_LOOP, ControlLoop, check_loop
-from .placements import TRAIN, region
+from .placements import TRAIN, Region, region
 
 CAMERAS = ("head_left", "head_right")
 CONTROL_FREQ = 10
@@ -328,6 +328,38 @@ class DualArmTask(TwoArmEnv):
 
     def is_grasping(self, arm: int, geoms: list[str]) -> bool:
         return bool(self._check_grasp(gripper=self.gripper(arm), object_geoms=geoms))
+
+    def grasp_geoms(self) -> list[str]:
+        """The geoms of every object a hand may grasp."""
+        raise NotImplementedError
+
+    def free_arms(self) -> list[int]:
+        """The arms whose grippers hold none of the task's objects."""
+        return [arm for arm in range(len(self.robots)) if not self.is_grasping(arm, self.grasp_geoms())]
+
+    def resume(self, state: np.ndarray, actions: np.ndarray, hands: Region | None = None) -> None:
+        """Continue the episode just reset from its first state at a later state of it, reached by
+        ``actions``, the free hands then moved by ``hands`` (an ``arms`` region's offset, from where
+        they are). The references success compares to stay the first state's: the step counter says
+        the episode is under way, so its next step does not take them again.
+
+        What the flattened state omits is rebuilt: robosuite's gripper commands integrate the signs
+        of the commands so far (``format_action``, replayed here), and its arm controllers compute a
+        step's first torques from the state they cached, refreshed here from the resumed one (an
+        unbroken episode's is a step older under the lean loop, so the demo's own actions replayed
+        from here follow its states to rounding, about 1e-14, not bit for bit)."""
+        self.set_state(state)
+        self.timestep = len(actions)
+        for arm, dim in enumerate(GRIPPER_DIMS):
+            gripper = self.gripper(arm)
+            gripper.current_action = np.zeros(gripper.dof)
+            for command in np.asarray(actions)[:, dim]:
+                gripper.format_action(np.array([command]))
+        if hands is not None:
+            hands.move_arms(self, self.free_arms())
+        for robot in self.robots:
+            for controller in robot.composite_controller.part_controllers.values():
+                controller.update(force=True)
 
     def get_state(self) -> np.ndarray:
         """MuJoCo's flattened state (time, qpos, qvel): what the recorder stores per step."""

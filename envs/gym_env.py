@@ -3,14 +3,17 @@
 robosuite's own GymWrapper returns float64 observations under a float32 space, which both
 Gymnasium's and SB3's env checkers reject; this adapter casts, seeds the task's generator from
 ``reset(seed=...)``, and can start an episode from a recorded simulator state
-(``reset(options={"state": ...})``), which is how held-out demos are replayed. A step returns the
-observation robosuite's own step makes, as the recorder stores it: a demo's actions replayed from
-its first state give back its observations bit for bit (re-sampling the sensors after the step
-instead gave values off by up to 1e-2 in joint velocities). A step that MuJoCo refuses to simulate
-truncates the episode instead of raising.
+(``reset(options={"state": ...})``), which is how held-out demos are replayed, or resume one
+mid-task (``"resume"``: a :class:`MidTaskStart`, a demo's later state with its free hands moved).
+A step returns the observation robosuite's own step makes, as the recorder stores it: a demo's
+actions replayed from its first state give back its observations bit for bit (re-sampling the
+sensors after the step instead gave values off by up to 1e-2 in joint velocities). A step that
+MuJoCo refuses to simulate truncates the episode instead of raising.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import gymnasium as gym
 import mujoco
@@ -20,8 +23,24 @@ from gazegoal.constants import IMAGE_SIZE
 
 from .base import CONTROL_FREQ, GRIPPER_DIMS
 from .control import DEFAULT_LOOP
-from .placements import TRAIN
+from .placements import MID_TASK_HANDS, TRAIN, region
 from .tasks import make_task
+
+
+@dataclass(frozen=True)
+class MidTaskStart:
+    """Where an episode resumes: a demo's ``state`` after its executed ``actions``, where its true
+    sub-task ``subtask`` (>= 1) begins, the free hands moved by the offset of the arms region
+    ``hands`` (None: not moved)."""
+
+    state: np.ndarray
+    actions: np.ndarray
+    subtask: int
+    hands: str | None = MID_TASK_HANDS
+
+    @property
+    def step(self) -> int:
+        return len(self.actions)
 
 
 class TaskEnv(gym.Env):
@@ -56,16 +75,30 @@ class TaskEnv(gym.Env):
         return {k: np.atleast_1d(np.asarray(obs[k], dtype=np.float32)) for k in self.task.policy_keys()}
 
     def reset(self, *, seed=None, options=None):
+        """A new episode: drawn from ``seed``, or from a recorded first state (``options["state"]``),
+        and then, with ``options["resume"]`` (a :class:`MidTaskStart` or a dict of its fields),
+        continued mid-task: its free hands moved by a seeded offset, ``info["progress"]`` and
+        ``info["start_subtask"]`` its sub-task, ``info["start_step"]`` the step it resumes at."""
         super().reset(seed=seed)
+        options = options or {}
         self.task.rng = np.random.default_rng([int(self.np_random.integers(2**31)), 0])
         self.task.reset()
-        state = (options or {}).get("state")
+        state = options.get("state")
         if state is not None:
             self.task.set_state(state)
         self.task.start_episode()
         self._progress = 0
+        info = {"success": False, "progress": 0}
+        start = options.get("resume")
+        if isinstance(start, dict):
+            start = MidTaskStart(**start)
+        if start is not None:
+            hands = region(type(self.task), start.hands) if start.hands else None
+            self.task.resume(start.state, start.actions, hands)
+            self._progress = start.subtask
+            info.update(progress=start.subtask, start_subtask=start.subtask, start_step=start.step)
         self._last = self._observe()
-        return self._last, {"success": False, "progress": 0}
+        return self._last, info
 
     def step(self, action):
         action = np.asarray(action, dtype=np.float64)

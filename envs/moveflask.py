@@ -192,6 +192,9 @@ class MoveFlask(DualArmTask):
     def flask_lifted(self) -> bool:
         return self.flask_held() and self.flask_pos[2] - self.table_offset[2] > 2 * RACK_HALF[2] + 0.03
 
+    def grasp_geoms(self) -> list[str]:
+        return list(self.flask_geoms)
+
     def subtask_complete(self, k: int) -> bool:
         return self.flask_lifted() if k == 0 else self._check_success()
 

@@ -228,6 +228,9 @@ class OpenCap(DualArmTask):
     def cap_grasped(self) -> bool:
         return self.is_grasping(1, self.cap_geoms)
 
+    def grasp_geoms(self) -> list[str]:
+        return self.bottle_geoms + self.cap_geoms
+
     def subtask_complete(self, k: int) -> bool:
         """Physical confirmation that sub-task ``k`` is done."""
         if k == 0:

@@ -56,13 +56,15 @@ class Region:
         beyond = (self.distance + self.band * (u % 1.0)) * UNITS[self.unit]
         return low - beyond if u < 1.0 else high + beyond
 
-    def move_arms(self, task) -> None:
-        """Turn each arm's first joints until its end effector lies within the region's band of
-        distances from where the home pose put it (a bisection along one random direction)."""
+    def move_arms(self, task, arms=None) -> None:
+        """Turn the first joints of each arm (``arms``: their indices, default every arm) until its end
+        effector lies within the region's band of distances from where it was (the home pose after a
+        reset; a bisection along one random direction)."""
         if self.kind != "arms":
             return
         qpos = task.sim.data.qpos
-        for arm, robot in enumerate(task.robots):
+        for arm in range(len(task.robots)) if arms is None else arms:
+            robot = task.robots[arm]
             joints = np.asarray(robot._ref_joint_pos_indexes[:ARM_JOINTS])
             home, start = qpos[joints].copy(), task.eef_pos(arm)
             direction = task.rng.normal(size=ARM_JOINTS)
@@ -88,6 +90,9 @@ REGIONS = (
     Region("arms", 3.0, "cm", 1.0),
     Region("arms", 6.0, "cm", 1.0),
 )
+
+
+MID_TASK_HANDS = "arms-3cm"  # the offset of the free hands where an episode starts mid-task (hypotheses.md, R1)
 
 
 def regions(task_cls) -> dict[str, Region]:

@@ -244,6 +244,9 @@ class WrapCandy(DualArmTask):
         return bool(np.linalg.norm(offset[:2]) < PLACE_TOLERANCE and offset[2] < CANDY_HALF[2] + 0.004
                     and not self.candy_held())
 
+    def grasp_geoms(self) -> list[str]:
+        return self.candy_geoms + self.tab_geoms
+
     def subtask_complete(self, k: int) -> bool:
         if k == 0:
             return self.candy_held() and self.candy_pos[2] > self.table_offset[2] + 0.03

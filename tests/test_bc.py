@@ -565,7 +565,7 @@ def test_bc_evaluates_one_policy_in_each_placement_region(data, tmp_path):
         with open(run / folder / "episodes.csv", newline="") as fh:
             rows = list(csv.DictReader(fh))
         assert list(rows[0]) == ["episode", "seed", "success", "progress", "subgoals", "length", "region", "distance",
-                                 "distance_unit", "demo"], "the new columns after the old"
+                                 "distance_unit", "demo", "start_subtask"], "the new columns after the old"
         assert [(r["region"], float(r["distance"]), r["distance_unit"]) for r in rows] == [(region, distance, unit)] * 2
     again = bc(*flags)  # without the flag: the training region's evaluation, already made
     assert again.returncode == 0 and "train NLL" not in again.stdout and "success" not in again.stdout

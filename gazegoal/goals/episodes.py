@@ -52,12 +52,14 @@ def usable_demos(path, scheme: str, task: str | None = None, names: list[str] | 
     return usable, len(keys) - len(usable)
 
 
-def load_episodes(path, space, scheme: str, task: str | None = None, names: list[str] | None = None):
+def load_episodes(path, space, scheme: str, task: str | None = None, names: list[str] | None = None,
+                  start_subtask: int = 0):
     """Demos of a gazegoal dataset as goal-source episodes: ``(episodes, skipped)``.
 
     ``scheme`` decides the boundaries: ``gaze`` reads ``subtask_boundaries`` (demos whose
     segmentation is invalid are skipped and counted: :func:`usable_demos`), ``oracle`` derives
-    them from ``subtask``.
+    them from ``subtask``. With ``start_subtask`` k >= 1 each episode also says where it resumes
+    mid-task (``Episode.resume``): at the first step of its true sub-task k.
     """
     check_scheme(scheme)
     keys, skipped = usable_demos(path, scheme, task, names)
@@ -74,8 +76,21 @@ def load_episodes(path, space, scheme: str, task: str | None = None, names: list
                 boundaries = np.asarray(group["subtask_boundaries"])
             elif scheme == "oracle":
                 boundaries = boundaries_from_subtask(np.asarray(group["subtask"]))
-            episodes.append(Episode(key, space.vector(obs), boundaries, np.asarray(group["states"][0])))
+            resume = _resume(path, key, group, start_subtask) if start_subtask else None
+            episodes.append(Episode(key, space.vector(obs), boundaries, np.asarray(group["states"][0]), resume=resume))
     return episodes, skipped
+
+
+def _resume(path, key: str, group, subtask: int) -> dict:
+    """Where demo ``key`` (its HDF5 ``group``) begins its true sub-task ``subtask``: that step's
+    state, the actions executed before it and the index (the keywords of a mid-task start)."""
+    begins = boundaries_from_subtask(np.asarray(group["subtask"]))[1:-1]
+    if len(begins) < subtask:
+        raise DatasetError(f"{path}: data/{key} has {len(begins) + 1} true sub-tasks; it cannot start at "
+                           f"sub-task {subtask}")
+    step = int(begins[subtask - 1])
+    return {"state": np.asarray(group["states"][step]), "actions": np.asarray(group["actions"][:step]),
+            "subtask": subtask}
 
 
 def attach_goal_images(path, episodes: list, scheme: str, kind: str, horizon: int = DEFAULT_HORIZON,

@@ -35,6 +35,7 @@ def make_env(
     control_loop: str = DEFAULT_LOOP,
     placements: str = TRAIN,
     starts: str | None = None,
+    start_subtask: int = 0,
     **goal_fields,
 ):
     """A goal-conditioned task fed the goals of ``goal`` (:class:`~gazegoal.goals.schemes.GoalSpec`; by
@@ -45,12 +46,19 @@ def make_env(
     the physics substeps (:mod:`gazegoal.envs.control`), ``placements`` the region a reset draws
     objects and arms from (:mod:`gazegoal.envs.placements`; a demo's initial state replaces it).
     ``starts`` names a dataset whose demos' initial states every episode starts from instead (learned
-    goals, or none, on a test set's states).
+    goals, or none, on a test set's states). ``start_subtask`` k >= 1 starts each episode from its
+    demo mid-task instead: where the demo's true sub-task k begins, the free hands moved by a seeded
+    offset (:class:`~gazegoal.envs.gym_env.MidTaskStart`); the goal source starts at that sub-task.
     """
     goal = goal_from_keywords(goal, goal_fields)
     if starts is not None and goal.goals != "none" and goal.source == "demo":
         raise ValueError(f"starts={starts!r}: expected a learned goal source or goals none, got goal source 'demo' "
                          f"(demo goals start from their own demos)")
+    demo_goals = goal.goals != "none" and goal.source == "demo"
+    from_demos = demo_goals or starts is not None or (goal.source == "demo" and dataset is not None)
+    if start_subtask < 0 or (start_subtask and not from_demos):
+        raise ValueError(f"start_subtask={start_subtask}: expected 0, or >= 1 for episodes that start from demos "
+                         f"(demo goals, goals none on a dataset, or starts=PATH)")
     if goal.images == "clip":
         from gazegoal.segmentation.features import ClipFeatures, import_before_rendering
 
@@ -64,12 +72,14 @@ def make_env(
     else:
         names = None
     if starts is not None:
-        episodes, _ = load_episodes(starts, space, "final", task=task, names=names)
-        base = DemoStarts(base, [episode.initial_state for episode in episodes], [episode.name for episode in episodes])
+        episodes, _ = load_episodes(starts, space, "final", task=task, names=names, start_subtask=start_subtask)
+        base = DemoStarts(base, [episode.initial_state for episode in episodes], [episode.name for episode in episodes],
+                          [episode.resume for episode in episodes] if start_subtask else None)
     if goal.goals != "none":
         if dataset is None:
             raise ValueError(f"goals={goal.goals!r} needs a dataset of {task} demos (dataset=PATH)")
-        episodes, _ = load_episodes(dataset, space, goal.goals, task=task, names=demos)
+        episodes, _ = load_episodes(dataset, space, goal.goals, task=task, names=demos,
+                                    start_subtask=start_subtask if demo_goals else 0)
         if goal.images is not None:
             embed = ClipFeatures(goal.clip_pretrained).embed if goal.images == "clip" else None
             attach_goal_images(dataset, episodes, goal.goals, goal.images, goal.horizon, embed)

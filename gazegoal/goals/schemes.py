@@ -81,6 +81,9 @@ class Episode:
     boundaries: np.ndarray | None  # [0, ..., T] for the segment schemes
     initial_state: np.ndarray | None = None
     images: dict[int, np.ndarray] | None = None  # goal frame index -> image goal (see goal_frames)
+    # where an episode resumes mid-task (load_episodes' start_subtask): the state at the first step of
+    # that true sub-task, the actions that led there, the sub-task's index
+    resume: dict | None = None
 
     def __len__(self) -> int:
         return len(self.goals)

@@ -74,6 +74,17 @@ class GoalSource:
         self.elapsed = 0
         return self.goal(achieved)
 
+    def resume(self, step: int, subtask: int) -> None:
+        """The episode starts mid-task, at control step ``step`` where true sub-task ``subtask``
+        begins: the sub-goal of that sub-task, none of its time spent."""
+        self.index, self.elapsed = min(subtask, self.count - 1), 0
+
+
+def window_at(step: int, horizon: int, count: int) -> tuple[int, int]:
+    """A fixed horizon's sub-goal at ``step`` of an episode and the steps spent on it, as a source
+    that stepped there from the start holds them (of ``count`` sub-goals)."""
+    return min(step // horizon, count - 1), step % horizon
+
 
 class DemoOrder:
     """Which demo an episode starts from: demo ``seed % n`` when seeded (reproducible resets), else
@@ -121,7 +132,18 @@ class DemoGoals(GoalSource):
         self.budgets = (ends - starts + 1) + self.slack
         self.count = len(self.targets)
         self.images = [episode.images[f] for f in ends.tolist()] if self.image_space is not None else None
-        return {"state": episode.initial_state} if episode.initial_state is not None else {}
+        self.ends = ends
+        options = {"state": episode.initial_state} if episode.initial_state is not None else {}
+        return options | ({"resume": episode.resume} if episode.resume is not None else {})
+
+    def resume(self, step: int, subtask: int) -> None:
+        """The demo's own sub-goal at ``step``: the one whose segment holds it, its elapsed steps
+        counted (a fixed horizon's window of ``step``)."""
+        if self.scheme == "fixed":
+            self.index, self.elapsed = window_at(step, self.horizon, self.count)
+            return
+        self.index = min(int(np.searchsorted(self.ends, step)), self.count - 1)
+        self.elapsed = step - (int(self.ends[self.index - 1]) + 1 if self.index else 0)
 
     def goal(self, achieved: np.ndarray) -> np.ndarray:
         return self.targets[min(self.index, len(self.targets) - 1)]
@@ -174,6 +196,13 @@ class LearnedGoals(GoalSource):
 
     def _key(self) -> int:
         return 0 if self.shared else min(self.index, max(self.models))
+
+    def resume(self, step: int, subtask: int) -> None:
+        """Sub-task ``subtask``'s sub-goal, predicted from here; a fixed horizon's window of ``step``."""
+        if self.scheme == "fixed":
+            self.index, self.elapsed = window_at(step, self.horizon, self.count)
+        else:
+            super().resume(step, subtask)
 
     def goal(self, achieved: np.ndarray) -> np.ndarray:
         return (np.append(achieved, 1.0) @ self.models[self._key()]).astype(np.float32)
@@ -286,8 +315,10 @@ class SubgoalWrapper(EntryPointWrapper):
         obs, info = self.env.reset(seed=seed, options=options)
         self._reached = 0
         achieved = self.space.vector(obs)
+        if self.source is not None and "start_step" in info:
+            self.source.resume(info["start_step"], info["start_subtask"])
         self._desired = self.source.goal(achieved) if self.source else np.zeros_like(self._desired)
-        info.update(subtask=0, subgoals_reached=0)
+        info.update(subtask=self.source.index if self.source else 0, subgoals_reached=0)
         if self.source is not None and self.source.demo is not None:
             info["demo"] = self.source.demo
         return self._wrap(obs, achieved), info
@@ -362,19 +393,23 @@ class DemoStarts(EntryPointWrapper):
         >>> env.close()
     """
 
-    def __init__(self, env: gym.Env, states: list[np.ndarray], names: list[str] | None = None):
+    def __init__(self, env: gym.Env, states: list[np.ndarray], names: list[str] | None = None,
+                 resumes: list[dict] | None = None):
         super().__init__(env)
         if not states:
             raise ValueError("DemoStarts: expected at least one initial state, got none")
-        if names is not None and len(names) != len(states):
-            raise ValueError(f"DemoStarts: expected a name per state ({len(states)}), got {len(names)}")
-        self.states, self.names = states, names
+        for what, given in (("name", names), ("mid-task start", resumes)):
+            if given is not None and len(given) != len(states):
+                raise ValueError(f"DemoStarts: expected a {what} per state ({len(states)}), got {len(given)}")
+        self.states, self.names, self.resumes = states, names, resumes
         self.order = DemoOrder(len(states))
 
     def reset(self, *, seed=None, options=None):
-        """The episode's demo state (``info["demo"]``: its name, where names were given)."""
+        """The episode's demo state (``info["demo"]``: its name, where names were given), resumed
+        mid-task where ``resumes`` says (:class:`~gazegoal.envs.gym_env.TaskEnv`'s ``resume`` option)."""
         index = self.order.pick(seed)
-        obs, info = self.env.reset(seed=seed, options={"state": self.states[index], **(options or {})})
+        start = {"state": self.states[index]} | ({"resume": self.resumes[index]} if self.resumes else {})
+        obs, info = self.env.reset(seed=seed, options=start | (options or {}))
         if self.names is not None:
             info["demo"] = self.names[index]
         return obs, info

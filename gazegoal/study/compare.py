@@ -166,7 +166,7 @@ def export_episodes(results: Path, setting: str, config: TrainConfig, metrics: d
     rows = [{"task": config.task, "setting": setting, "goal_source": config.goal_source, "seed": config.seed,
              "episode": e["episode"], "initial_state": placement(e), "success": e["success"],
              "subtasks_done": e["progress"], "steps": e["length"], "region": config.eval_region,
-             "distance": f"{distance:g}", "start_subtask": 0} for e in episodes]
+             "distance": f"{distance:g}", "start_subtask": config.start_subtask} for e in episodes]
     log = json.loads((run_dir / "train_log.json").read_text())
     kept = next((entry for entry in log if entry.get("kept")), {})
     return write_run(results, rows, {"task": config.task, "setting": setting, "goal_source": config.goal_source,
@@ -175,7 +175,7 @@ def export_episodes(results: Path, setting: str, config: TrainConfig, metrics: d
                                      "select_progress": kept.get("select_progress", ""),
                                      "trained_on": cpu_kind(json.loads((run_dir / "machine.json").read_text())),
                                      "evaluated_on": cpu_kind(metrics["machine"]) if "machine" in metrics else ""},
-                     config.eval_region)
+                     config.eval_region, config.start_subtask)
 
 
 def result_rows(grid: Grid, evaluations: list[list[dict]]) -> list[dict]:

@@ -157,16 +157,17 @@ def seeds_planned(task: str, setting: str) -> int:
     return max((h.seeds_required(task) for h in HYPOTHESES if h.applies(task) and setting in h.sides), default=SEEDS)
 
 
-def episode_file(results: Path, task: str, setting: str, goal_source: str, seed: int, region: str = TRAIN) -> Path:
-    where = "" if region == TRAIN else f"-{region}"
+def episode_file(results: Path, task: str, setting: str, goal_source: str, seed: int, region: str = TRAIN,
+                 start_subtask: int = 0) -> Path:
+    where = ("" if region == TRAIN else f"-{region}") + (f"-subtask{start_subtask}" if start_subtask else "")
     return Path(results) / task / f"{key(setting)}-{goal_source}-s{seed}{where}.csv"
 
 
-def write_run(results: Path, episodes: list[dict], run: dict, region: str = TRAIN) -> Path:
-    """One run's episode rows in ``region`` into their own file, and its row into ``<task>/runs.csv``
-    (replacing an earlier row of the same task, setting, goal source and seed: one training, however
-    many regions evaluated it). Returns the episode file."""
-    path = episode_file(results, run["task"], run["setting"], run["goal_source"], run["seed"], region)
+def write_run(results: Path, episodes: list[dict], run: dict, region: str = TRAIN, start_subtask: int = 0) -> Path:
+    """One run's episode rows in ``region`` (started at sub-task ``start_subtask``) into their own
+    file, and its row into ``<task>/runs.csv`` (replacing an earlier row of the same task, setting,
+    goal source and seed: one training, however many evaluations it had). Returns the episode file."""
+    path = episode_file(results, run["task"], run["setting"], run["goal_source"], run["seed"], region, start_subtask)
     for row in episodes:
         if row.get("region", region) != region:
             raise ValueError(f"{path}: episode {row.get('episode')} is from region {row['region']!r}, not {region!r}")

@@ -143,6 +143,10 @@ class TrainConfig:
                                        "region from the episode seeds) | test-set (the region's test-set initial "
                                        "states, those demo goals start from: the generalisation study's pairing)",
                               role=Role.EVALUATION, added="fresh")
+    start_subtask: int = arg(0, "start every evaluation episode mid-task, where its test demo's true sub-task K >= 1 "
+                                "begins, the free hands moved 3-4 cm (hypotheses.md, R1); scored on finishing the "
+                                "task; needs demo starts (--goal-source demo, or --learned-starts test-set)",
+                             role=Role.EVALUATION, added=0)
     test_demos: int = arg(50, "demos of the test set that demo goals are evaluated on with --select rollouts (the "
                               "validation demos chose the checkpoint) or outside the training region",
                           role=Role.TEST_SET)
@@ -187,7 +191,7 @@ class TrainConfig:
         for name in ("epochs", "batch_size", "workers", "chunk", "demos", "select_every", "select_episodes", "test_demos"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{flag(name)}: expected an integer >= 1, got {getattr(self, name)}")
-        for name in ("eval_episodes", "max_steps", "videos", "rerun", "seed"):
+        for name in ("eval_episodes", "max_steps", "videos", "rerun", "seed", "start_subtask"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{flag(name)}: expected an integer >= 0, got {getattr(self, name)}")
         for name in ("goal_noise", "action_noise"):
@@ -201,6 +205,8 @@ class TrainConfig:
                 raise ValueError(f"--eval-placements: expected one of {', '.join(known)} ({self.task}), got {name!r}")
         if len(set(names)) < len(names):
             raise ValueError(f"--eval-placements: expected each region once, got {self.eval_placements!r}")
+        if self.start_subtask:
+            self._check_mid_task()
         if Path(self.test_dataset).resolve() == Path(self.dataset).resolve():
             raise ValueError(f"--test-dataset: expected demos apart from the training set, got --dataset's own "
                              f"{self.dataset!r}")
@@ -227,6 +233,16 @@ class TrainConfig:
                 from gazegoal.view import MISSING_EXTRA
 
                 raise ValueError(f"--rerun: {MISSING_EXTRA}") from None
+
+    def _check_mid_task(self) -> None:
+        """A mid-task start needs a demo to start from and a sub-task of the task's to start at."""
+        if self.goal_source != "demo" and self.learned_starts != "test-set":
+            raise ValueError(f"--start-subtask {self.start_subtask}: expected episodes that start from test demos "
+                             f"(--goal-source demo, or --learned-starts test-set), got fresh placements")
+        count = len(task_class(self.task).subtasks)
+        if self.start_subtask >= count:
+            raise ValueError(f"--start-subtask: expected 1 to {count - 1} ({self.task} has {count} sub-tasks), "
+                             f"got {self.start_subtask}")
 
     @property
     def goal_spec(self) -> GoalSpec:

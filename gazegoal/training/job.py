@@ -42,9 +42,9 @@ from .success import wilson
 
 
 # an evaluation's episodes.csv: the columns as they were added, each after those of older files,
-# which their readers know (the region's since 2026-12-23, then the start demo's)
+# which their readers know (the region's since 2026-12-23, then the start demo's, then the start sub-task's)
 EPISODE_COLUMNS = ("episode", "seed", "success", "progress", "subgoals", "length", "region", "distance",
-                   "distance_unit", "demo")
+                   "distance_unit", "demo", "start_subtask")
 
 
 @dataclass(frozen=True)

@@ -61,12 +61,13 @@ def eval_env_kwargs(config: TrainConfig, train: list[str], valid: list[str]) -> 
     fresh placements drawn in the region or from the region's test-set states (``--learned-starts``).
     A sub-goal not reached within its demo segment's length plus ``goal_slack`` steps is passed over
     (the fixed scheme moves on every H steps)."""
+    mid = {"start_subtask": config.start_subtask} if config.start_subtask else {}
     if config.goal_source == "demo":
         if config.uses_test_set:
-            return rollout_kwargs(config, dataset=config.eval_test_dataset, demos=None)
-        return rollout_kwargs(config, dataset=config.dataset, demos=valid)
+            return rollout_kwargs(config, dataset=config.eval_test_dataset, demos=None, **mid)
+        return rollout_kwargs(config, dataset=config.dataset, demos=valid, **mid)
     if config.uses_test_set:
-        return rollout_kwargs(config, dataset=config.dataset, demos=train, starts=config.eval_test_dataset)
+        return rollout_kwargs(config, dataset=config.dataset, demos=train, starts=config.eval_test_dataset, **mid)
     return rollout_kwargs(config, dataset=config.dataset, demos=train, placements=config.eval_region)
 
 
@@ -74,10 +75,11 @@ def play(env: gym.Env, act: Actor, seed: int, episode: int, frames: list | None 
          steps: list | None = None) -> dict:
     """Episode ``episode`` of ``act`` in ``env``, the policy seeing one observation at a time: its
     index, reset seed, success, sub-tasks done in the physics (``progress``), sub-goals reached and
-    length; the demo it started from (``demo``, empty for fresh placements); the rendered frames
+    length; the demo it started from (``demo``, empty for fresh placements) and the sub-task it started
+    at (``start_subtask``, 0 but for mid-task starts); the rendered frames
     appended to ``frames`` and the ``(obs, info)`` of the reset and of every step to ``steps``, when given."""
     obs, info = env.reset(seed=episode_seed(seed, episode))
-    demo = info.get("demo", "")
+    demo, start_subtask = info.get("demo", ""), info.get("start_subtask", 0)
     act.reset()
     if frames is not None:
         frames.append(env.render())
@@ -93,7 +95,7 @@ def play(env: gym.Env, act: Actor, seed: int, episode: int, frames: list | None 
         length, done = length + 1, terminated or truncated
     return {"episode": episode, "seed": episode_seed(seed, episode), "success": bool(info["success"]),
             "progress": int(info["progress"]), "subgoals": int(info["subgoals_reached"]), "length": length,
-            "demo": demo}
+            "demo": demo, "start_subtask": start_subtask}
 
 
 def evaluate(task: str, env_kwargs: dict, act: Actor, episodes: int, workers: int, seed: int = 0,

@@ -4,7 +4,7 @@
 ``machine.json``; the hash covers the configuration fields that shape training, a fingerprint of
 the demos and their split, and (for gaze goals) the segmenter's parameters. Each evaluation of the
 policy gets ``eval-<goal source>-<hash>/`` inside (``eval-<goal source>-<region>-<hash>/`` in a
-placement region other than the training one), its hash over the fields that change the rollouts
+placement region other than the training one, ``...-subtask<K>-<hash>/`` from mid-task starts), its hash over the fields that change the rollouts
 only, so evaluating a policy another way does not train it again.
 """
 
@@ -97,7 +97,8 @@ def evaluation_folder(config: TrainConfig, run: Path, test: str | None = None) -
     the training one is named in the folder too, so that a reader sees where it evaluated."""
     params = evaluation_params(config) | ({"test": test} if test else {})
     where = "" if config.eval_region == TRAIN else f"{config.eval_region}-"
-    return run / f"eval-{config.goal_source}-{where}{digest(params)}"
+    mid = f"subtask{config.start_subtask}-" if config.start_subtask else ""
+    return run / f"eval-{config.goal_source}-{where}{mid}{digest(params)}"
 
 
 def machine() -> dict:
