@@ -108,3 +108,15 @@ def test_report_writes_the_generalisation_page_beside_the_study(tmp_path):
     assert "(interim: 3 of 5 seeds)" in g1
     assert not [line for line in page.splitlines() if line.startswith("| G") and "arms-6cm" in line]
     assert (generalization / "opencap-demo-distance.png").stat().st_size > 0
+
+
+def test_the_study_lists_its_runs_in_one_order_whatever_order_they_finished_in(tmp_path):
+    import csv
+
+    from gazegoal.study.study import write_run
+
+    for setting, seed in (("none", 1), ("gaze", 1), ("none", 0), ("gaze", 0), ("none", 1)):
+        write_run(tmp_path, [], {"task": "OpenCap", "setting": setting, "goal_source": "demo", "seed": seed, "run": "r"})
+    with open(tmp_path / "OpenCap" / "runs.csv", newline="") as fh:
+        listed = [(r["setting"], r["seed"]) for r in csv.DictReader(fh)]
+    assert listed == [("gaze", "0"), ("gaze", "1"), ("none", "0"), ("none", "1")]

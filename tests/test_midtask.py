@@ -129,3 +129,4 @@ def test_the_study_files_mid_task_episodes_apart_and_its_page_leaves_them_out_of
     write_generalization_page(tmp_path)
     page = (tmp_path / "README.md").read_text()
     assert "3/3" in page and "0/3" not in page and "0/6" not in page, "the start-of-task rows alone"
+

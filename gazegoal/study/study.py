@@ -175,7 +175,8 @@ def write_run(results: Path, episodes: list[dict], run: dict, region: str = TRAI
     index = path.parent / "runs.csv"
     same = lambda row: all(str(row[k]) == str(run[k]) for k in ("setting", "goal_source", "seed"))  # noqa: E731
     rows = [row for row in _read(index) if not same(row)] if index.exists() else []
-    write_csv(index, rows + [run], RUN_FIELDS)
+    order = lambda row: (str(row["setting"]), str(row["goal_source"]), int(row["seed"]))  # noqa: E731  (stable diffs)
+    write_csv(index, sorted(rows + [run], key=order), RUN_FIELDS)
     return path
 
 
