@@ -345,9 +345,12 @@ class DualArmTask(TwoArmEnv):
 
         What the flattened state omits is rebuilt: robosuite's gripper commands integrate the signs
         of the commands so far (``format_action``, replayed here), and its arm controllers compute a
-        step's first torques from the state they cached, refreshed here from the resumed one (an
-        unbroken episode's is a step older under the lean loop, so the demo's own actions replayed
-        from here follow its states to rounding, about 1e-14, not bit for bit)."""
+        step's first torques from the state they cached, refreshed here from the resumed one. Only
+        MuJoCo's solver warm start is not in a recorded state: given it, the demo's own actions from
+        here give its states bit for bit; without it they follow them to about 1e-13, until a
+        contact turns that into another trajectory (measured 2026-12-24: an OpenCap demo stays
+        within 1e-9 to its success, a MoveFlask demo within 1e-10; a WrapCandy demo drifts apart
+        after a contact a few steps in and still succeeds from each of its three sub-task starts)."""
         self.set_state(state)
         self.timestep = len(actions)
         for arm, dim in enumerate(GRIPPER_DIMS):
