@@ -26,7 +26,7 @@ from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 
 from gazegoal.constants import DEFAULT_LOOP, EXACT_LOOPS, LOOPS, VALID_FRACTION, parse_size
-from gazegoal.envs.placements import REGIONS, TRAIN, regions
+from gazegoal.envs.placements import MID_TASK_HANDS, REGIONS, TRAIN, regions
 from gazegoal.envs.tasks import TASKS, task_class
 from gazegoal.goals.schemes import DEFAULT_HORIZON, DEFAULT_SLACK, GOAL_IMAGES, SCHEMES, GoalSpec, GoalSpecError
 from gazegoal.segmentation.features import DEFAULT_PRETRAINED
@@ -144,8 +144,9 @@ class TrainConfig:
                                        "states, those demo goals start from: the generalisation study's pairing)",
                               role=Role.EVALUATION, added="fresh")
     start_subtask: int = arg(0, "start every evaluation episode mid-task, where its test demo's true sub-task K >= 1 "
-                                "begins, the free hands moved 3-4 cm (hypotheses.md, R1); scored on finishing the "
-                                "task; needs demo starts (--goal-source demo, or --learned-starts test-set)",
+                                f"begins, the free hands moved by the {MID_TASK_HANDS} region's offset (hypotheses.md, "
+                                "R1); scored on finishing the task; needs demo starts (--goal-source demo, or "
+                                "--learned-starts test-set)",
                              role=Role.EVALUATION, added=0)
     test_demos: int = arg(50, "demos of the test set that demo goals are evaluated on with --select rollouts (the "
                               "validation demos chose the checkpoint) or outside the training region",
