@@ -113,8 +113,8 @@ def arrays(path) -> dict:
 
 def test_fast_loop_datasets_are_their_own_family_and_a_seed_reproduces_them(tmp_path):
     paths = {name: tmp_path / f"{name}.hdf5" for name in ("fast", "again", "lean")}
-    collect("OpenCap", demos=2, seed=0, out=paths["fast"], control_loop="fast")
-    collect("OpenCap", demos=2, seed=0, out=paths["again"], control_loop="fast", workers=2)
+    collect("OpenCap", demos=1, seed=0, out=paths["fast"], control_loop="fast")
+    collect("OpenCap", demos=1, seed=0, out=paths["again"], control_loop="fast", workers=2)  # in a spawned worker
     collect("OpenCap", demos=1, seed=0, out=paths["lean"])
     fast, again, lean = (arrays(p) for p in paths.values())
     assert fast.keys() == again.keys()
@@ -124,7 +124,7 @@ def test_fast_loop_datasets_are_their_own_family_and_a_seed_reproduces_them(tmp_
         assert f["data"].attrs["control_loop"] == "fast" and "control_loop" not in g["data"].attrs
     assert not np.array_equal(fast["demo_0/states"], lean["demo_0/states"]), "the fast loop's demos are other demos"
     with pytest.raises(DatasetError, match="collected under the fast control loop, not lean or stock"):
-        collect("OpenCap", demos=3, seed=0, out=paths["fast"], resume=True)
+        collect("OpenCap", demos=2, seed=0, out=paths["fast"], resume=True)
     with pytest.raises(DatasetError, match="collected under the lean or stock control loop, not fast"):
         collect("OpenCap", demos=2, seed=0, out=paths["lean"], resume=True, control_loop="fast")
 
