@@ -54,9 +54,12 @@ def make_env(
     if starts is not None and goal.goals != "none" and goal.source == "demo":
         raise ValueError(f"starts={starts!r}: expected a learned goal source or goals none, got goal source 'demo' "
                          f"(demo goals start from their own demos)")
+    if starts is None and goal.goals == "none" and dataset is not None and goal.source == "demo":
+        starts, names = dataset, demos
+    else:
+        names = None
     demo_goals = goal.goals != "none" and goal.source == "demo"
-    from_demos = demo_goals or starts is not None or (goal.source == "demo" and dataset is not None)
-    if start_subtask < 0 or (start_subtask and not from_demos):
+    if start_subtask < 0 or (start_subtask and not (demo_goals or starts is not None)):
         raise ValueError(f"start_subtask={start_subtask}: expected 0, or >= 1 for episodes that start from demos "
                          f"(demo goals, goals none on a dataset, or starts=PATH)")
     if goal.images == "clip":
@@ -67,10 +70,6 @@ def make_env(
                    placements=placements)
     space = GoalSpace.from_tolerances(base.goal_tolerances)
     source = None
-    if starts is None and goal.goals == "none" and dataset is not None and goal.source == "demo":
-        starts, names = dataset, demos
-    else:
-        names = None
     if starts is not None:
         episodes, _ = load_episodes(starts, space, "final", task=task, names=names, start_subtask=start_subtask)
         base = DemoStarts(base, [episode.initial_state for episode in episodes], [episode.name for episode in episodes],
