@@ -120,3 +120,32 @@ def test_the_study_lists_its_runs_in_one_order_whatever_order_they_finished_in(t
     with open(tmp_path / "OpenCap" / "runs.csv", newline="") as fh:
         listed = [(r["setting"], r["seed"]) for r in csv.DictReader(fh)]
     assert listed == [("gaze", "0"), ("gaze", "1"), ("none", "0"), ("none", "1")]
+
+
+def test_r1_pools_each_seeds_mid_task_starts_and_the_page_shows_them_apart(tmp_path):
+    """R1 pairs gaze and none at each start sub-task, pools a seed's episodes over the starts, and
+    takes the interval over the seeds that have every start; the page gives it a section of its own."""
+    from gazegoal.study.generalization import mid_task
+    from gazegoal.study.generalization_page import write_generalization_page
+
+    rates = {("gaze", 1): 0.8, ("none", 1): 0.4, ("gaze", 2): 0.6, ("none", 2): 0.6}
+    for (setting, k), rate in rates.items():
+        for seed in range(4 if k == 1 else 3):  # seed 3 has no start at sub-task 2 yet
+            rows = [{"task": "WrapCandy", "setting": setting, "goal_source": "demo", "seed": seed, "episode": i,
+                     "initial_state": i, "success": i < rate * 10, "subtasks_done": k, "steps": 50,
+                     "distance": 0, "start_subtask": k} for i in range(10)]
+            write_run(tmp_path, rows, {"task": "WrapCandy", "setting": setting, "goal_source": "demo", "seed": seed,
+                                       "run": f"r-{setting}-{seed}"}, start_subtask=k)
+    rows = load_episode_rows(tmp_path)
+    r1 = mid_task(rows, "WrapCandy", "demo")
+    assert (r1.hypothesis, r1.interval.seeds) == ("R1", 3), "the seeds with both starts"
+    assert np.isclose(r1.interval.mean, (0.4 + 0.0) / 2), "gaze - none pooled over sub-tasks 1 and 2"
+    assert np.isclose(r1.interval.low, 0.2) and np.isclose(r1.interval.high, 0.2) and r1.verdict == "supported"
+    assert mid_task(rows, "WrapCandy", "learned") is None and mid_task(rows, "OpenCap", "demo") is None
+    write_generalization_page(tmp_path)
+    page = (tmp_path / "README.md").read_text()
+    assert "### WrapCandy, demo goals, from mid-task starts" in page
+    assert "| gaze | 4 | 32/40 (0.65-0.90) | 18/30 (0.42-0.75) |" in page, "each start pooled over its seeds"
+    (row,) = [line for line in page.splitlines() if line.startswith("| R1")]
+    assert "| 3 | +0.200 |" in row and "(interim: 3 of 5 seeds)" in row
+    assert "### WrapCandy, demo goals\n" not in page, "no start-of-task rows, no start-of-task section"

@@ -113,7 +113,7 @@ def test_a_mid_task_evaluation_is_named_by_its_sub_task_and_its_rows_carry_it(tm
     assert evaluation_folder(start, tmp_path).name.count("-") == 2, "the evaluations made before keep their names"
 
 
-def test_the_study_files_mid_task_episodes_apart_and_its_page_leaves_them_out_of_g1_to_g4(tmp_path):
+def test_the_study_files_mid_task_episodes_apart_and_its_page_shows_them_apart_from_g1_to_g4(tmp_path):
     from gazegoal.study.generalization_page import write_generalization_page
     from gazegoal.study.study import episode_file, load_episode_rows, write_run
 
@@ -128,5 +128,7 @@ def test_the_study_files_mid_task_episodes_apart_and_its_page_leaves_them_out_of
     assert sorted(r["start_subtask"] for r in load_episode_rows(tmp_path)) == [0, 0, 0, 1, 1, 1]
     write_generalization_page(tmp_path)
     page = (tmp_path / "README.md").read_text()
-    assert "3/3" in page and "0/3" not in page and "0/6" not in page, "the start-of-task rows alone"
+    start_section, mid_section = page.split("### OpenCap, demo goals, from mid-task starts")
+    assert "3/3" in start_section and "0/3" not in start_section and "0/6" not in start_section, "the start-of-task rows alone"
+    assert "| gaze | 1 | 0/3 (0.00-0.56) |" in mid_section, "and the mid-task rows apart"
 

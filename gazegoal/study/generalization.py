@@ -10,12 +10,14 @@ there are its own rather than the scene's (docs/hypotheses.md, the expert rule a
 * **G1**: gaze - none, paired by training seed and initial state;
 * **G2**: seed s's (gaze - none) outside minus its (gaze - none) in the training region: whether
   gaze loses less than no goals when the scene moves (the interaction);
-* **G4**: gaze on the relative goal input - gaze on the absolute one.
+* **G4**: gaze on the relative goal input - gaze on the absolute one;
+* **R1**: gaze - none from mid-task starts (:func:`mid_task`), in the training region.
 
 "gaze" in G1 and G2 is the input :func:`chosen_gaze` picks on the training region's selection
 rollouts. Each hypothesis is a family over the outside regions: Holm's correction within it, each
-direction read against :data:`~gazegoal.study.intervals.ALPHA`, as the first study does. G3 and R1
-need runs that have not been made (the fixed horizon chosen under each goal source, mid-task starts).
+direction read against :data:`~gazegoal.study.intervals.ALPHA`, as the first study does; R1 is one
+comparison per task and goal source. G3 needs runs that have not been made (the fixed horizon
+chosen under each goal source).
 
 >>> expert_verdict(91, 100, 95, 100), expert_verdict(89, 100, 95, 100), expert_verdict(40, 40, 40, 40)
 ('yes', 'no', 'open (40 of 100 seeds)')
@@ -36,7 +38,8 @@ from .study import RELATIVE, paired, selection_scores, successes
 MARGIN, FULL = 5, 100  # a region is used where the expert fails on at most 5 more of 100 seeds than in training
 SEEDS = {"OpenCap": 5, "WrapCandy": 5, "MoveFlask": 3}  # the design's training seeds per task
 HYPOTHESES = {"G1": "gaze - none outside", "G2": "(gaze - none) outside - (gaze - none) in training",
-              "G4": "gaze relative - gaze outside"}
+              "G4": "gaze relative - gaze outside", "R1": "gaze - none from mid-task starts"}
+OUTSIDE = ("G1", "G2", "G4")  # the hypotheses tested in each outside region, a family each
 
 
 def chosen_gaze(runs: list[dict], task: str) -> str:
@@ -135,7 +138,7 @@ def comparisons(rows: list[dict], task: str, goal_source: str, outside: list[str
     four evaluations share), Holm-corrected within each hypothesis."""
     inside = paired(rows, task, goal_source, gaze, "none")
     out = []
-    for hypothesis in HYPOTHESES:
+    for hypothesis in OUTSIDE:
         family = []
         for name in outside:
             if hypothesis == "G4":
@@ -151,3 +154,21 @@ def comparisons(rows: list[dict], task: str, goal_source: str, outside: list[str
         out += [Comparison(c.hypothesis, c.region, c.interval, c.p_above, c.p_below, a, b)
                 for c, a, b in zip(family, above, below)]
     return out
+
+
+def mid_task(rows: list[dict], task: str, goal_source: str, gaze: str = "gaze") -> Comparison | None:
+    """R1 (docs/hypotheses.md, fixed 2026-12-24): ``gaze`` - none from mid-task starts in the training
+    region, each training seed's paired episodes pooled over every start sub-task k it has both
+    settings at, then the t-interval over the seeds that have them all; None before any has run."""
+    starts = sorted({r["start_subtask"] for r in rows if (r["task"], r["goal_source"]) == (task, goal_source)} - {0})
+    pooled: dict[int, list[np.ndarray]] = {}
+    for k in starts:
+        at_k = [r for r in rows if r["start_subtask"] == k]
+        for seed, diffs in paired(at_k, task, goal_source, gaze, "none").items():
+            pooled.setdefault(seed, []).append(diffs)
+    diffs = {seed: np.concatenate(found) for seed, found in pooled.items() if len(found) == len(starts)}
+    if not diffs:
+        return None
+    iv = seed_interval(diffs)
+    p_above, p_below = iv.p_above(0.0), iv.p_below(0.0)
+    return Comparison("R1", TRAIN, iv, p_above, p_below, p_above, p_below)
