@@ -24,10 +24,10 @@ made)::
     20
 """
 
-from importlib import import_module as _import_module
 from importlib import metadata as _metadata
 
 from .data.machine import pin as _pin
+from .lazy import lazy_exports as _lazy_exports
 
 # before numpy, OpenBLAS and torch load (so every import below comes after it): the numerics of
 # every AVX2 machine, gazegoal.data.machine
@@ -48,15 +48,7 @@ _EXPORTS = {
     "LearnedGoals": "goals.wrappers", "DemoStarts": "goals.wrappers",
 }
 
-
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        return getattr(_import_module(f".{_EXPORTS[name]}", __name__), name)
-    raise AttributeError(f"module 'gazegoal' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_EXPORTS})
+__getattr__, __dir__ = _lazy_exports(__name__, _EXPORTS)
 
 
 __version__ = _metadata.version("gazegoal")  # the installed metadata: pyproject.toml's at install

@@ -9,7 +9,7 @@ import pytest
 MODULES = ["gazegoal", "gazegoal.data.dataset", "gazegoal.segmentation.segment", "gazegoal.goals.schemes",
            "gazegoal.study.intervals", "gazegoal.study.generalization", "gazegoal.goals.episodes",
            "gazegoal.data.machine", "gazegoal.goals.wrappers", "gazegoal.envs.tasks", "gazegoal.training.config",
-           "gazegoal.training.actor", "gazegoal.training.success"]
+           "gazegoal.training.actor", "gazegoal.training.success", "gazegoal.lazy"]
 
 
 @pytest.mark.parametrize("name", MODULES)

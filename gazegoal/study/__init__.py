@@ -36,7 +36,7 @@ The modules, one job each:
                            against distance
 """
 
-from importlib import import_module as _import_module
+from gazegoal.lazy import lazy_exports as _lazy_exports
 
 # the public names and their modules, imported when first used: ``train/report.py`` then loads the
 # pages alone, not compare.py's torch
@@ -47,12 +47,4 @@ _EXPORTS = {
 
 __all__ = list(_EXPORTS)
 
-
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        return getattr(_import_module(f".{_EXPORTS[name]}", __name__), name)
-    raise AttributeError(f"module 'gazegoal.study' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_EXPORTS})
+__getattr__, __dir__ = _lazy_exports(__name__, _EXPORTS)

@@ -17,15 +17,11 @@
     (metrics,) = run(TrainConfig(goals="gaze", eval_episodes=10))  # one per --eval-placements region
 """
 
-from importlib import import_module as _import_module
+from gazegoal.lazy import lazy_exports as _lazy_exports
 
 # imported when first used: a flag, a config or a report needs config.py alone, not torch
 _EXPORTS = {"TrainConfig": "config", "parse_config": "config", "run": "job"}
 
 __all__ = ["TrainConfig", "parse_config", "run"]
 
-
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        return getattr(_import_module(f".{_EXPORTS[name]}", __name__), name)
-    raise AttributeError(f"module 'gazegoal.training' has no attribute {name!r}")
+__getattr__, __dir__ = _lazy_exports(__name__, _EXPORTS)
