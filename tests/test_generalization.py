@@ -145,7 +145,7 @@ def test_r1_pools_each_seeds_mid_task_starts_and_the_page_shows_them_apart(tmp_p
     write_generalization_page(tmp_path)
     page = (tmp_path / "README.md").read_text()
     assert "### WrapCandy, demo goals, from mid-task starts" in page
-    assert "| gaze | 4 | 32/40 (0.65-0.90) | 18/30 (0.42-0.75) |" in page, "each start pooled over its seeds"
+    assert "| gaze | 32/40 (0.65-0.90), 4 seeds | 18/30 (0.42-0.75), 3 seeds |" in page, "each start pooled over its seeds"
     (row,) = [line for line in page.splitlines() if line.startswith("| R1")]
     assert "| 3 | +0.200 |" in row and "(interim: 3 of 5 seeds)" in row
     assert "### WrapCandy, demo goals\n" not in page, "no start-of-task rows, no start-of-task section"

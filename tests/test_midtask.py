@@ -130,5 +130,5 @@ def test_the_study_files_mid_task_episodes_apart_and_its_page_shows_them_apart_f
     page = (tmp_path / "README.md").read_text()
     start_section, mid_section = page.split("### OpenCap, demo goals, from mid-task starts")
     assert "3/3" in start_section and "0/3" not in start_section and "0/6" not in start_section, "the start-of-task rows alone"
-    assert "| gaze | 1 | 0/3 (0.00-0.56) |" in mid_section, "and the mid-task rows apart"
+    assert "| gaze | 0/3 (0.00-0.56), 1 seed |" in mid_section, "and the mid-task rows apart"
 

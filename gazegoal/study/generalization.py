@@ -86,7 +86,8 @@ def usable_regions(expert_rows: list[dict], task: str) -> list[str]:
 
 def success_by_region(rows: list[dict], task: str, goal_source: str, setting: str) -> list[dict]:
     """One setting's success in each region it ran in (training region first, then by distance):
-    region, distance, successes, episodes and the 95 % Wilson interval of the episodes pooled."""
+    region, distance, successes, episodes, training seeds and the 95 % Wilson interval of the episodes
+    pooled."""
     out = []
     for name in dict.fromkeys(r["region"] for r in rows if (r["task"], r["goal_source"], r["setting"]) ==
                               (task, goal_source, setting)):
@@ -95,7 +96,8 @@ def success_by_region(rows: list[dict], task: str, goal_source: str, setting: st
         n = sum(len(episodes) for episodes in per_seed.values())
         distance = next(r["distance"] for r in rows if r["region"] == name and r["task"] == task)
         low, high = wilson(wins, n)
-        out.append({"region": name, "distance": distance, "success": wins, "episodes": n, "low": low, "high": high})
+        out.append({"region": name, "distance": distance, "success": wins, "episodes": n, "seeds": len(per_seed),
+                    "low": low, "high": high})
     return sorted(out, key=lambda r: (r["region"] != TRAIN, r["distance"], r["region"]))
 
 

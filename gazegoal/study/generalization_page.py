@@ -76,7 +76,7 @@ def source_section(rows: list[dict], task: str, source: str, used: list[str], fo
     lines = [f"### {task}, {source} goals", "", f"![success against distance]({figure})", "",
              "| setting | " + " | ".join(regions) + " |", "|---" * (len(regions) + 1) + "|"]
     for setting, found in by_setting.items():
-        cells = {r["region"]: f"{r['success']}/{r['episodes']} ({r['low']:.2f}-{r['high']:.2f})" for r in found}
+        cells = {r["region"]: success_cell(r["success"], r["episodes"], r["seeds"]) for r in found}
         lines.append(f"| {setting} | " + " | ".join(cells.get(name, "") for name in regions) + " |")
     outside = [name for name in regions if name != "train"]
     lines += ["", f"The drop from the training region per setting (success in the training region minus in the region, {LEVEL} t-interval over "
@@ -98,6 +98,13 @@ def source_section(rows: list[dict], task: str, source: str, used: list[str], fo
     return [*lines, ""], len(tested)
 
 
+def success_cell(wins: int, episodes: int, seeds: int) -> str:
+    """Successes of the episodes pooled over ``seeds`` training seeds, with their 95 % Wilson interval
+    (the seeds named: in an interim grid one setting may have run on fewer than another)."""
+    low, high = wilson(wins, episodes)
+    return f"{wins}/{episodes} ({low:.2f}-{high:.2f}), {seeds} seed{'s' * (seeds != 1)}"
+
+
 def comparison_row(c, task: str) -> str:
     """A comparison's row in a page's table of hypotheses, marked interim before the design's seeds have run."""
     interim = f" (interim: {c.interval.seeds} of {SEEDS[task]} seeds)" if c.interval.seeds < SEEDS[task] else ""
@@ -115,17 +122,15 @@ def mid_task_section(mid: list[dict], task: str, source: str, gaze: str = "gaze"
     lines = [f"### {task}, {source} goals, from mid-task starts", "",
              "Episodes resume a test demo of the training region at its k-th true sub-task, the free hands moved "
              "3-4 cm (hypotheses.md, fixed 2026-12-24); scored on finishing the task.", "",
-             "| setting | seeds | " + " | ".join(f"from sub-task {k}" for k in starts) + " |",
-             "|---" * (len(starts) + 2) + "|"]
+             "| setting | " + " | ".join(f"from sub-task {k}" for k in starts) + " |",
+             "|---" * (len(starts) + 1) + "|"]
     for setting in dict.fromkeys(r["setting"] for r in mine):
-        cells, seeds = [], set()
+        cells = []
         for k in starts:
             per_seed = successes([r for r in mine if r["start_subtask"] == k], task, setting, source, TRAIN)
-            wins, n = (sum(sum(e.values()) for e in per_seed.values()), sum(len(e) for e in per_seed.values()))
-            seeds |= set(per_seed)
-            low, high = wilson(wins, n) if n else (0.0, 0.0)
-            cells.append(f"{wins}/{n} ({low:.2f}-{high:.2f})" if n else "")
-        lines.append(f"| {setting} | {len(seeds)} | " + " | ".join(cells) + " |")
+            n = sum(len(e) for e in per_seed.values())
+            cells.append(success_cell(sum(sum(e.values()) for e in per_seed.values()), n, len(per_seed)) if n else "")
+        lines.append(f"| {setting} | " + " | ".join(cells) + " |")
     r1 = mid_task(mine, task, source, gaze)
     lines += ["", f"R1 compares `{gaze}` with none, each seed's episodes pooled over the start sub-tasks "
               f"({', '.join(map(str, starts))}); one comparison per task and goal source, so no Holm correction.", "",
