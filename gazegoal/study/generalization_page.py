@@ -60,7 +60,7 @@ def write_generalization_page(folder: Path) -> str:
                 lines += section
                 compared += n
     write_atomic(folder / "README.md", lambda tmp: tmp.write_text("\n".join(lines)))
-    return f"{folder / 'README.md'}: {len(rows)} episodes, {compared} paired comparisons"
+    return f"{folder / 'README.md'}: {len(every)} episodes, {compared} paired comparisons"
 
 
 def source_section(rows: list[dict], task: str, source: str, used: list[str], folder: Path,
