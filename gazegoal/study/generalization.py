@@ -84,6 +84,11 @@ def usable_regions(expert_rows: list[dict], task: str) -> list[str]:
             if name != TRAIN and expert_verdict(wins, n, *counts[TRAIN]) == "yes"]
 
 
+def pooled(per_seed: dict[int, dict[tuple, bool]]) -> tuple[int, int]:
+    """Successes and episodes of one setting's training seeds (:func:`~gazegoal.study.study.successes`) pooled."""
+    return sum(sum(episodes.values()) for episodes in per_seed.values()), sum(len(e) for e in per_seed.values())
+
+
 def success_by_region(rows: list[dict], task: str, goal_source: str, setting: str) -> list[dict]:
     """One setting's success in each region it ran in (training region first, then by distance):
     region, distance, successes, episodes, training seeds and the 95 % Wilson interval of the episodes
@@ -92,8 +97,7 @@ def success_by_region(rows: list[dict], task: str, goal_source: str, setting: st
     for name in dict.fromkeys(r["region"] for r in rows if (r["task"], r["goal_source"], r["setting"]) ==
                               (task, goal_source, setting)):
         per_seed = successes(rows, task, setting, goal_source, name)
-        wins = sum(sum(episodes.values()) for episodes in per_seed.values())
-        n = sum(len(episodes) for episodes in per_seed.values())
+        wins, n = pooled(per_seed)
         distance = next(r["distance"] for r in rows if r["region"] == name and r["task"] == task)
         low, high = wilson(wins, n)
         out.append({"region": name, "distance": distance, "success": wins, "episodes": n, "seeds": len(per_seed),
