@@ -316,7 +316,9 @@ def _write(out: Path, task: str, demos: int, workers: int, image_size, profile: 
             f.flush()  # a file killed before its first demo is then an empty dataset, not an unreadable one
         done = demo_keys(f)
         next_seed = max((int(f["data"][k].attrs["seed"]) for k in done), default=seed - 1) + 1
-        attempts = int(f["data"].attrs.get("attempts", 0))
+        # counted from the seeds, not read back: a kill can land between a demo's flush and the count's,
+        # and the failed seeds after the last demo are tried again on resuming
+        attempts = next_seed - seed
         bar = tqdm(total=demos, initial=len(done), desc=f"collect {task}", unit="demo")
         start = len(done)
         try:

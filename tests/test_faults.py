@@ -65,6 +65,8 @@ def test_a_collection_killed_anywhere_resumes_to_the_same_file(tmp_path):
     reference = tmp_path / "reference.hdf5"
     collect("OpenCap", demos=2, seed=30, out=reference)
     expected = recordings(reference)
+    with h5py.File(reference) as f:
+        counts = {key: int(f["data"].attrs[key]) for key in ("attempts", "failures")}
     writes = len(expected) + 2  # each demo's datasets, and the masks after it
     rng = np.random.default_rng(0)
     # one kill point in each demo
@@ -79,6 +81,8 @@ def test_a_collection_killed_anywhere_resumes_to_the_same_file(tmp_path):
         assert subprocess.run([sys.executable, "-m", "gazegoal.cli", *argv, "--out", str(out), "--resume"],
                               capture_output=True, timeout=600).returncode == 0
         assert_same(recordings(out), expected)
+        with h5py.File(out) as f:  # the expert's success rate is read from these counts
+            assert {key: int(f["data"].attrs[key]) for key in counts} == counts
 
 
 def test_a_run_resumes_its_own_test_set_cut_short_and_takes_a_named_one_as_it_is(
