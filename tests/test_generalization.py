@@ -87,7 +87,7 @@ def test_the_relative_input_is_chosen_on_selection_and_compared_in_g4():
     assert chosen_gaze(runs([]), "MoveFlask") == "gaze"
 
     rows = [{"task": "OpenCap", "setting": setting, "goal_source": "demo", "seed": seed, "episode": i,
-             "initial_state": i, "success": success, "region": "y-4cm"}
+             "initial_state": i, "success": success, "region": "y-4cm", "start_subtask": 0}
             for seed in range(3) for i in range(10) for setting, success in ((RELATIVE, i < 8), ("gaze", i < 3))]
     (g4,) = [c for c in comparisons(rows, "OpenCap", "demo", ["y-4cm"]) if c.hypothesis == "G4"]
     assert np.isclose(g4.interval.mean, 0.5) and g4.interval.seeds == 3
@@ -149,3 +149,21 @@ def test_r1_pools_each_seeds_mid_task_starts_and_the_page_shows_them_apart(tmp_p
     (row,) = [line for line in page.splitlines() if line.startswith("| R1")]
     assert "| 3 | +0.200 |" in row and "(interim: 3 of 5 seeds)" in row
     assert "### WrapCandy, demo goals\n" not in page, "no start-of-task rows, no start-of-task section"
+
+
+def test_a_seeds_episodes_from_the_start_and_from_mid_task_are_kept_apart():
+    """The same test demo's episode from its first state and from a sub-task boundary share their
+    episode number and initial state; each start is a run of its own, not a repeated episode."""
+    import pytest
+
+    from gazegoal.study.study import successes
+
+    def row(start_subtask: int, success: bool) -> dict:
+        return {"task": "OpenCap", "setting": "gaze", "goal_source": "demo", "seed": 0, "episode": 0,
+                "initial_state": 7, "success": success, "region": "train", "start_subtask": start_subtask}
+
+    rows = [row(0, True), row(1, False)]
+    assert successes(rows, "OpenCap", "gaze", "demo") == {0: {(0, 7): True}}
+    assert successes(rows, "OpenCap", "gaze", "demo", "train", 1) == {0: {(0, 7): False}}
+    with pytest.raises(ValueError, match="seed 0: episode 0 from sub-task 1 in train appears twice"):
+        successes([*rows, row(1, True)], "OpenCap", "gaze", "demo", "train", 1)

@@ -169,8 +169,7 @@ def mid_task(rows: list[dict], task: str, goal_source: str, gaze: str = "gaze") 
     starts = sorted({r["start_subtask"] for r in rows if (r["task"], r["goal_source"]) == (task, goal_source)} - {0})
     pooled: dict[int, list[np.ndarray]] = {}
     for k in starts:
-        at_k = [r for r in rows if r["start_subtask"] == k]
-        for seed, diffs in paired(at_k, task, goal_source, gaze, "none").items():
+        for seed, diffs in paired(rows, task, goal_source, gaze, "none", TRAIN, k).items():
             pooled.setdefault(seed, []).append(diffs)
     diffs = {seed: np.concatenate(found) for seed, found in pooled.items() if len(found) == len(starts)}
     if not diffs:

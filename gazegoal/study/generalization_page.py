@@ -128,7 +128,7 @@ def mid_task_section(mid: list[dict], task: str, source: str, gaze: str = "gaze"
     for setting in dict.fromkeys(r["setting"] for r in mine):
         cells = []
         for k in starts:
-            per_seed = successes([r for r in mine if r["start_subtask"] == k], task, setting, source, TRAIN)
+            per_seed = successes(mine, task, setting, source, TRAIN, k)
             wins, n = pooled(per_seed)
             cells.append(success_cell(wins, n, len(per_seed)) if n else "")
         lines.append(f"| {setting} | " + " | ".join(cells) + " |")

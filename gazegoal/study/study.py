@@ -215,16 +215,19 @@ def load_runs(results: Path) -> list[dict]:
     return [row for path in sorted(Path(results).glob("*/runs.csv")) if path.parent.name in TASKS for row in _read(path)]
 
 
-def successes(rows: list[dict], task: str, setting: str, goal_source: str,
-              region: str = TRAIN) -> dict[int, dict[tuple, bool]]:
-    """Per training seed, ``(episode, initial_state) -> success`` of one setting in one region."""
+def successes(rows: list[dict], task: str, setting: str, goal_source: str, region: str = TRAIN,
+              start_subtask: int = 0) -> dict[int, dict[tuple, bool]]:
+    """Per training seed, ``(episode, initial_state) -> success`` of one setting in one region, the
+    episodes started at sub-task ``start_subtask`` (0: from the first state)."""
     out: dict[int, dict[tuple, bool]] = {}
+    wanted = (task, setting, goal_source, region, start_subtask)
     for r in rows:
-        if (r["task"], r["setting"], r["goal_source"], r["region"]) == (task, setting, goal_source, region):
+        if (r["task"], r["setting"], r["goal_source"], r["region"], r["start_subtask"]) == wanted:
             episodes = out.setdefault(r["seed"], {})
             if (r["episode"], r["initial_state"]) in episodes:
-                raise ValueError(f"{task} {setting!r} {goal_source} seed {r['seed']}: episode {r['episode']} "
-                                 "appears twice; one run's file per seed")
+                start = f" from sub-task {start_subtask}" if start_subtask else ""
+                raise ValueError(f"{task} {setting!r} {goal_source} seed {r['seed']}: episode {r['episode']}{start} "
+                                 f"in {region} appears twice; one run's file per seed, region and start")
             episodes[(r["episode"], r["initial_state"])] = r["success"]
     return out
 
@@ -265,9 +268,11 @@ def setting_summary(setting: str, wins: list[int], episodes: list[int], **means:
             "per_seed": [w / e for w, e in zip(wins, episodes)], "per_seed_wins": "/".join(map(str, wins)), **means}
 
 
-def paired(rows: list[dict], task: str, goal_source: str, a: str, b: str, region: str = TRAIN) -> dict[int, np.ndarray]:
-    """Per training seed both settings have, success of ``a`` minus success of ``b`` per episode in ``region``."""
-    of_a, of_b = successes(rows, task, a, goal_source, region), successes(rows, task, b, goal_source, region)
+def paired(rows: list[dict], task: str, goal_source: str, a: str, b: str, region: str = TRAIN,
+           start_subtask: int = 0) -> dict[int, np.ndarray]:
+    """Per training seed both settings have, success of ``a`` minus success of ``b`` per episode in
+    ``region``, the episodes started at sub-task ``start_subtask``."""
+    of_a, of_b = (successes(rows, task, setting, goal_source, region, start_subtask) for setting in (a, b))
     diffs = {}
     for seed in sorted(set(of_a) & set(of_b)):
         if of_a[seed].keys() != of_b[seed].keys():
