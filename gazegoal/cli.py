@@ -12,7 +12,7 @@ from .constants import DEFAULT_LOOP, LOOPS
 from .export import SUBTASK_SOURCES
 from .segmentation.experiments import (ABLATIONS, POSITION_ONLY, SWEEP_THETA_POS, SWEEP_WINDOWS, ablate,
                                        format_table, sweep, write_rows)
-from .segmentation.features import DEFAULT_ENCODER, DEFAULT_PRETRAINED, ENCODERS
+from .segmentation.features import DEFAULT_ENCODER, DEFAULT_PRETRAINED, ENCODERS, NO_WEIGHTS, weights_arg
 from .data.dataset import IMAGE_SIZE
 from .envs.placements import TRAIN
 from .envs.tasks import TASKS
@@ -196,7 +196,8 @@ def _add_method_flags(p, defaults, switches=True):
     p.add_argument("--blinks", choices=BLINKS, default=defaults["blinks"], help=helps["blinks"])
     p.add_argument("--encoder", choices=ENCODERS, default=DEFAULT_ENCODER,
                    help="gaze-crop features: the paper's CLIP, or an ImageNet EfficientNet-Lite0 with weights from PyPI")
-    p.add_argument("--clip-pretrained", default=DEFAULT_PRETRAINED, help="open_clip tag, checkpoint path or 'none'")
+    p.add_argument("--clip-pretrained", type=weights_arg, default=DEFAULT_PRETRAINED,
+                   help=f"open_clip tag, checkpoint path or {NO_WEIGHTS} (random weights)")
     if switches:
         p.add_argument("--no-pos", action="store_true", help=helps["use_pos"])
         p.add_argument("--no-feat", action="store_true", help=helps["use_feat"])

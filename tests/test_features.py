@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from gazegoal.data.dataset import Demo
-from gazegoal.segmentation.features import ClipFeatures, EfficientNetLiteFeatures, crop_images, make_encoder
+from gazegoal.segmentation.features import (DEFAULT_PRETRAINED, ClipFeatures, EfficientNetLiteFeatures, crop_images,
+                                          make_encoder)
 from gazegoal.segmentation.segment import GazeSegmenter
 
 
@@ -48,8 +49,10 @@ def test_the_offline_encoder_loads_the_weights_its_package_carries(imagenet):
     assert stored.keys() - {"_fc.weight", "_fc.bias"} <= loaded.keys()
     for key, value in stored.items():
         torch.testing.assert_close(loaded[key], value)
-    random = EfficientNetLiteFeatures(pretrained="none")
+    random = EfficientNetLiteFeatures(pretrained=None)
     assert not torch.equal(random.model.state_dict()["_conv_stem.weight"], stored["_conv_stem.weight"])
+    with pytest.raises(ValueError, match="efficientnet-lite0 weights: expected 'imagenet' or None .*, got 'none'"):
+        EfficientNetLiteFeatures(pretrained="none")  # the command line's word, not loaded as ImageNet's weights
     with pytest.raises(ValueError, match="--encoder: expected one of clip, efficientnet-lite0, got 'vgg'"):
         make_encoder("vgg")
 
@@ -117,3 +120,12 @@ def test_features_need_images(clip):
     demo.right_images = demo.right_images[:2]
     with pytest.raises(ValueError, match="6 left / 2 right images for 6 gaze"):
         clip.demo_features(demo, demo.gaze, 256, 5)
+
+
+def test_the_command_line_word_none_reaches_the_encoders_as_random_weights():
+    from gazegoal.cli import build_parser
+
+    parse = build_parser().parse_args
+    assert parse(["segment", "demos.hdf5", "--clip-pretrained", "none"]).clip_pretrained is None
+    assert parse(["segment", "demos.hdf5"]).clip_pretrained == DEFAULT_PRETRAINED
+    assert parse(["ablate", "demos.hdf5", "--clip-pretrained", "w.pt"]).clip_pretrained == "w.pt"
