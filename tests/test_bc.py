@@ -129,6 +129,16 @@ def test_every_flag_has_help():
     assert usage.returncode == 0 and all(f"--{f.name.replace('_', '-')}" in usage.stdout for f in fields(TrainConfig))
 
 
+@pytest.mark.parametrize("script", ["train/bc.py", "train/compare.py"])
+def test_help_answers_without_loading_torch_or_the_simulator(script):
+    probe = (f"import runpy, sys; sys.argv = [{script!r}, '--help']\n"
+             f"try:\n    runpy.run_path({script!r}, run_name='__main__')\nexcept SystemExit:\n    pass\n"
+             "print(sorted({'torch', 'robosuite', 'mujoco'} & set(sys.modules)), file=sys.stderr)")
+    result = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert result.returncode == 0 and "--seed" in result.stdout, result.stderr[-2000:]
+    assert result.stderr.strip().splitlines()[-1] == "[]"
+
+
 def test_bc_refuses_a_dataset_of_another_task(data, tmp_path):
     other = tmp_path / "other.hdf5"
     other.write_bytes(data.read_bytes())

@@ -39,13 +39,15 @@ from __future__ import annotations
 import sys
 
 from gazegoal import logs
-from gazegoal.envs.recorder import check_local_workers
-from gazegoal.training import TrainConfig, parse_config, run
+from gazegoal.training import TrainConfig, parse_config
 
 
 def main(argv: list[str] | None = None) -> int:
     config = parse_config(TrainConfig, argv, description=__doc__)
     logs.configure(config.verbose)
+    from gazegoal.envs.recorder import check_local_workers  # the simulator and torch: not for --help
+    from gazegoal.training import run
+
     try:
         if not config.ray:
             check_local_workers(config.workers)

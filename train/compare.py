@@ -40,8 +40,7 @@ from pathlib import Path
 
 from gazegoal import logs
 from gazegoal.data.dataset import DatasetError
-from gazegoal.study.compare import named_settings, run_comparison, write_results
-from gazegoal.study.study import SEEDS
+from gazegoal.study.study import SEEDS, named_settings
 from gazegoal.training import TrainConfig
 from gazegoal.training.config import RAY_ADDRESSES, add_fields, arg, build
 
@@ -96,6 +95,8 @@ def parse_args(argv: list[str] | None = None) -> tuple[StudyConfig, TrainConfig]
 
 def main(argv: list[str] | None = None) -> int:
     study, base = parse_args(argv)
+    from gazegoal.study.compare import run_comparison, write_results  # torch and the simulator: not for --help
+
     logs.configure(base.verbose)
     settings = named_settings(study.settings)
     seeds = range(study.first_seed, study.first_seed + study.seeds)

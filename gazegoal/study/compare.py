@@ -38,22 +38,9 @@ from gazegoal.training.rollouts import eval_env_kwargs
 from gazegoal.training.runs import cpu_kind, evaluation_folder, run_folder
 
 from .plots import result_bars
-from .study import COPIED, GROUPS, PERTURBATIONS, SEGMENTER_VARIANTS, SETTINGS, key, setting_summary, write_run
+from .study import COPIED, PERTURBATIONS, SEGMENTER_VARIANTS, SETTINGS, key, setting_summary, write_run
 
 Grid = list[tuple[str, TrainConfig]]  # every run of a comparison: its setting and its configuration
-
-
-def named_settings(names: str) -> list[str]:
-    """The settings that comma-separated ``names`` asks for (each a :func:`~gazegoal.study.study.key`
-    of :data:`~gazegoal.study.study.SETTINGS` or a group of :data:`~gazegoal.study.study.GROUPS`),
-    in SETTINGS' order; an unknown name is a ValueError."""
-    asked = names.split(",")
-    known = [key(name) for name in SETTINGS]
-    unknown = set(asked) - set(known) - set(GROUPS)
-    if unknown:
-        raise ValueError(f"--settings: expected names from {', '.join(known)} or {' or '.join(GROUPS)}, "
-                         f"got {sorted(unknown)}")
-    return [n for n in SETTINGS if key(n) in asked or any(n in GROUPS.get(group, ()) for group in asked)]
 
 
 def datasets(base: TrainConfig, setting: str, runs: Path) -> tuple[Path, Path]:

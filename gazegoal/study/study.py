@@ -118,6 +118,18 @@ def key(setting: str) -> str:
     return setting.replace(" ", "").replace("=", "")
 
 
+def named_settings(names: str) -> list[str]:
+    """The settings that comma-separated ``names`` asks for (each a :func:`key` of :data:`SETTINGS` or
+    a group of :data:`GROUPS`), in SETTINGS' order; an unknown name is a ValueError."""
+    asked = names.split(",")
+    known = [key(name) for name in SETTINGS]
+    unknown = set(asked) - set(known) - set(GROUPS)
+    if unknown:
+        raise ValueError(f"--settings: expected names from {', '.join(known)} or {' or '.join(GROUPS)}, "
+                         f"got {sorted(unknown)}")
+    return [n for n in SETTINGS if key(n) in asked or any(n in GROUPS.get(group, ()) for group in asked)]
+
+
 @dataclass(frozen=True)
 class Hypothesis:
     """gaze - ``against`` > ``margin``, on ``tasks`` (empty: every task); ``main``: one of the main
