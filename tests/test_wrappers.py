@@ -392,8 +392,10 @@ def test_compute_reward_refuses_goals_of_other_shapes():
     env.close()
 
 
-def test_sb3_her_trains_on_the_registered_env(segmented):
+def test_sb3_her_trains_on_the_registered_env(segmented, tmp_path, monkeypatch):
     from stable_baselines3 import SAC, HerReplayBuffer
+
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path))  # SB3's logger otherwise leaves an empty folder in /tmp per run
 
     env = gym.make("GazeGoal-OpenCap", goals="gaze", goal_source="demo", dataset=str(segmented),
                    max_episode_steps=40)
