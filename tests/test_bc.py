@@ -387,6 +387,7 @@ def test_action_chunk_labels_are_the_next_actions(data):
     import gymnasium as gym
     import numpy as np
 
+    from gazegoal.goals.schemes import GoalSpec
     from gazegoal.training.data import relabel
 
     probe = gym.make("gazegoal:GazeGoal-OpenCap")
@@ -395,12 +396,39 @@ def test_action_chunk_labels_are_the_next_actions(data):
     probe.close()
     with h5py.File(data) as f:
         expert = np.asarray(f["data/demo_0/expert_actions"], dtype=np.float32)
-    _, single = relabel(data, ["demo_0"], "fixed", 10, *spaces)
-    _, chunks = relabel(data, ["demo_0"], "fixed", 10, *spaces, chunk=3)
+    goal = GoalSpec("fixed", horizon=10)
+    _, single = relabel(data, ["demo_0"], goal, *spaces)
+    _, chunks = relabel(data, ["demo_0"], goal, *spaces, chunk=3)
     np.testing.assert_array_equal(single.numpy(), expert)
     chunks = chunks.numpy().reshape(len(expert), 3, dim)
     np.testing.assert_array_equal(chunks[:-2, 2], expert[2:])
     np.testing.assert_array_equal(chunks[-1], np.repeat(expert[-1:], 3, axis=0))  # held past the demo's end
+
+
+def test_a_runs_clip_goal_images_with_the_flags_word_none_are_random_weights_embeddings(data):
+    """--goal-images clip --clip-pretrained none: each step's image goal is its goal frame's pair of
+    embeddings under CLIP's seeded random weights."""
+    import gymnasium as gym
+    import numpy as np
+
+    from gazegoal.data.dataset import IMAGE_KEYS
+    from gazegoal.goals.episodes import goal_image_embed
+    from gazegoal.goals.schemes import boundaries_from_subtask
+    from gazegoal.segmentation.features import ClipFeatures
+    from gazegoal.training import TrainConfig
+    from gazegoal.training.data import relabel
+
+    goal = TrainConfig(goals="oracle", goal_source="demo", goal_images="clip", clip_pretrained="none").goal_spec
+    probe = gym.make("gazegoal:GazeGoal-OpenCap")
+    inputs, _ = relabel(data, ["demo_0"], goal, probe.unwrapped.observation_space, probe.get_wrapper_attr("space"),
+                        goal_image_embed(goal))
+    probe.close()
+    with h5py.File(data) as f:
+        end = int(boundaries_from_subtask(np.asarray(f["data/demo_0/subtask"]))[1]) - 1  # sub-task 0's goal frame
+        left, right = (np.asarray(f[f"data/demo_0/{key}"][end:end + 1]) for key in IMAGE_KEYS)
+    clip = ClipFeatures(None)
+    expected = np.concatenate([clip.embed(left), clip.embed(right)], axis=-1)[0]
+    np.testing.assert_allclose(inputs["desired_goal_image"][0].numpy(), expected, atol=1e-5)
 
 
 def test_actor_averages_the_chunks_predicted_for_each_step():

@@ -18,7 +18,8 @@ import numpy as np
 
 from gazegoal.data.dataset import IMAGE_KEYS, DatasetError, open_dataset, require_demos, segmented
 
-from .schemes import DEFAULT_HORIZON, GOAL_IMAGES, Episode, boundaries_from_subtask, check_scheme, goal_frames
+from .schemes import (DEFAULT_HORIZON, GOAL_IMAGES, Episode, GoalSpec, boundaries_from_subtask, check_scheme,
+                      goal_frames)
 
 
 def usable_demos(path, scheme: str, task: str | None = None, names: list[str] | None = None) -> tuple[list[str], int]:
@@ -91,6 +92,16 @@ def _resume(path, key: str, group, subtask: int) -> dict:
     step = int(begins[subtask - 1])
     return {"state": np.asarray(group["states"][step]), "actions": np.asarray(group["actions"][:step]),
             "subtask": subtask}
+
+
+def goal_image_embed(goal: GoalSpec):
+    """What maps ``goal``'s goal frames to its image goals: CLIP's image embedding with its weights for
+    ``images="clip"``, else None (stereo frames are the goal as they are)."""
+    if goal.images != "clip":
+        return None
+    from gazegoal.segmentation.features import ClipFeatures
+
+    return ClipFeatures(goal.clip_pretrained).embed
 
 
 def attach_goal_images(path, episodes: list, scheme: str, kind: str, horizon: int = DEFAULT_HORIZON,

@@ -15,7 +15,7 @@ from gazegoal.data.dataset import IMAGE_SIZE
 from gazegoal.envs.gym_env import TaskEnv
 from gazegoal.envs.placements import TRAIN
 
-from .episodes import attach_goal_images, load_episodes
+from .episodes import attach_goal_images, goal_image_embed, load_episodes
 from .schemes import GoalSpace, GoalSpec, GoalSpecError
 from .wrappers import DemoGoals, DemoStarts, LearnedGoals, SubgoalWrapper
 
@@ -63,7 +63,7 @@ def make_env(
         raise ValueError(f"start_subtask={start_subtask}: expected 0, or >= 1 for episodes that start from demos "
                          f"(demo goals, goals none on a dataset, or starts=PATH)")
     if goal.images == "clip":
-        from gazegoal.segmentation.features import ClipFeatures, import_before_rendering
+        from gazegoal.segmentation.features import import_before_rendering
 
         import_before_rendering(clip=True)
     base = TaskEnv(task, image_size=image_size, render_mode=render_mode, control_loop=control_loop,
@@ -80,8 +80,7 @@ def make_env(
         episodes, _ = load_episodes(dataset, space, goal.goals, task=task, names=demos,
                                     start_subtask=start_subtask if demo_goals else 0)
         if goal.images is not None:
-            embed = ClipFeatures(goal.clip_pretrained).embed if goal.images == "clip" else None
-            attach_goal_images(dataset, episodes, goal.goals, goal.images, goal.horizon, embed)
+            attach_goal_images(dataset, episodes, goal.goals, goal.images, goal.horizon, goal_image_embed(goal))
         if goal.source == "demo":
             source = DemoGoals(episodes, goal.goals, goal.horizon, goal.slack)
         else:

@@ -16,7 +16,7 @@ from gazegoal.data.dataset import (IMAGE_KEYS, DatasetError, action_labels, demo
                                    split_demos, write_boundaries)
 from gazegoal.envs.placements import TRAIN
 from gazegoal.goals.episodes import attach_goal_images, load_episodes
-from gazegoal.goals.schemes import boundaries_from_subtask, goal_indices, perturb_boundaries
+from gazegoal.goals.schemes import GoalSpec, boundaries_from_subtask, goal_indices, perturb_boundaries
 from gazegoal.segmentation.operators import preset_mismatch
 from gazegoal.segmentation.pipeline import segment_dataset
 from gazegoal.segmentation.segment import Segmentation, SegmenterConfig
@@ -168,15 +168,18 @@ def split(path: Path, fraction: float) -> tuple[list[str], list[str]]:
     return train, valid
 
 
-def relabel(path: Path, names: list[str], scheme: str, horizon: int, obs_space: gym.spaces.Dict, space,
-            goal_images: str = "none", embed=None, chunk: int = 1) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+def relabel(path: Path, names: list[str], goal: GoalSpec, obs_space: gym.spaces.Dict, space, embed=None,
+            chunk: int = 1) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
     """Dict observations (observation, achieved_goal, desired_goal[, desired_goal_image]) of every
-    step, and its next ``chunk`` actions flattened (the last action repeated past a demo's end)."""
+    step under ``goal``'s scheme, and its next ``chunk`` actions flattened (the last action repeated
+    past a demo's end); ``embed`` maps goal frames to image goals
+    (:func:`~gazegoal.goals.episodes.goal_image_embed`)."""
+    scheme, horizon = goal.goals, goal.horizon
     episodes, skipped = load_episodes(path, space, scheme if scheme != "none" else "final", names=names)
     if skipped:
         log.warning("%s: skipped %d demos with an invalid segmentation", path, skipped)
-    if goal_images != "none":
-        attach_goal_images(path, episodes, scheme, goal_images, horizon, embed)
+    if goal.images is not None:
+        attach_goal_images(path, episodes, scheme, goal.images, horizon, embed)
     obs, achieved, desired, images, actions = [], [], [], [], []
     with open_dataset(path) as f:
         for episode in episodes:

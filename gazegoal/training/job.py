@@ -29,6 +29,7 @@ from gazegoal import env_id
 from gazegoal.data.files import write_atomic, write_csv, write_json
 from gazegoal.envs.placements import region
 from gazegoal.envs.tasks import task_class
+from gazegoal.goals.episodes import goal_image_embed
 from gazegoal.segmentation.features import import_before_rendering
 
 from .actor import Actor
@@ -157,15 +158,11 @@ def train_or_load(config: TrainConfig, stages: Stages) -> Actor:
 
 def train(config: TrainConfig, stages: Stages, probe: gym.Env, action_dim: int, gripper_dims: list[int]):
     """Fit a new policy (:func:`.policy.fit`), writing its log and machine beside it."""
-    embed = None
-    if config.goal_images == "clip":
-        from gazegoal.segmentation.features import ClipFeatures
-
-        embed = ClipFeatures(config.clip_pretrained).embed
-    scheme = (config.goals, config.horizon, probe.unwrapped.observation_space, probe.get_wrapper_attr("space"),
-              config.goal_images, embed, config.chunk)
-    x_train, y_train = relabel(stages.path, stages.train, *scheme)
-    x_valid, y_valid = relabel(stages.path, stages.valid, *scheme)
+    goal = config.goal_spec
+    labels = (goal, probe.unwrapped.observation_space, probe.get_wrapper_attr("space"), goal_image_embed(goal),
+              config.chunk)
+    x_train, y_train = relabel(stages.path, stages.train, *labels)
+    x_valid, y_valid = relabel(stages.path, stages.valid, *labels)
     policy = make_policy(probe.observation_space, probe.action_space, config.chunk, config.lr, x_train,
                          relative=config.relative_goal)
     writer = None
