@@ -72,20 +72,19 @@ def load_episodes(path, space, scheme: str, task: str | None = None, names: list
                 raise DatasetError(f"{path}: data/{key} has 0 steps (its states are empty); collect the dataset "
                                    f"again or delete the demo")
             obs = {k: np.asarray(group[f"obs/{k}"]) for k in space.keys if f"obs/{k}" in group}
-            boundaries = None
-            if scheme == "gaze":
-                boundaries = np.asarray(group["subtask_boundaries"])
-            elif scheme == "oracle":
-                boundaries = boundaries_from_subtask(np.asarray(group["subtask"]))
-            resume = _resume(path, key, group, start_subtask) if start_subtask else None
+            true = boundaries_from_subtask(np.asarray(group["subtask"])) if scheme == "oracle" or start_subtask else None
+            boundaries = np.asarray(group["subtask_boundaries"]) if scheme == "gaze" else \
+                true if scheme == "oracle" else None
+            resume = _resume(path, key, group, true, start_subtask) if start_subtask else None
             episodes.append(Episode(key, space.vector(obs), boundaries, np.asarray(group["states"][0]), resume=resume))
     return episodes, skipped
 
 
-def _resume(path, key: str, group, subtask: int) -> dict:
-    """Where demo ``key`` (its HDF5 ``group``) begins its true sub-task ``subtask``: that step's
-    state, the actions executed before it and the index (the keywords of a mid-task start)."""
-    begins = boundaries_from_subtask(np.asarray(group["subtask"]))[1:-1]
+def _resume(path, key: str, group, true: np.ndarray, subtask: int) -> dict:
+    """Where demo ``key`` (its HDF5 ``group``, its ``true`` boundaries) begins its true sub-task
+    ``subtask``: that step's state, the actions executed before it and the index (the keywords of a
+    mid-task start)."""
+    begins = true[1:-1]
     if len(begins) < subtask:
         raise DatasetError(f"{path}: data/{key} has {len(begins) + 1} true sub-tasks; it cannot start at "
                            f"sub-task {subtask}")
