@@ -319,6 +319,7 @@ def _write(out: Path, task: str, demos: int, workers: int, image_size, profile: 
         # counted from the seeds, not read back: a kill can land between a demo's flush and the count's,
         # and the failed seeds after the last demo are tried again on resuming
         attempts = next_seed - seed
+        f["data"].attrs["attempts"], f["data"].attrs["failures"] = attempts, attempts - len(done)
         bar = tqdm(total=demos, initial=len(done), desc=f"collect {task}", unit="demo")
         start = len(done)
         try:

@@ -35,8 +35,26 @@ sys.exit(main({argv!r}))
 """
 
 
-def run_killed(argv: list[str], k: int) -> int:
-    code = DIE_AT.format(k=k, argv=argv)
+# killed as the count of attempts is set to ``count``: after the flush of the demo that made it
+DIE_COUNTING = """
+import os, sys
+import h5py
+from gazegoal.cli import main
+
+setitem = h5py.AttributeManager.__setitem__
+
+def set_or_die(self, name, value):
+    if name == "attempts" and value == {count}:
+        os._exit(137)
+    return setitem(self, name, value)
+
+h5py.AttributeManager.__setitem__ = set_or_die
+sys.exit(main({argv!r}))
+"""
+
+
+def run_killed(argv: list[str], k: int, script: str = DIE_AT) -> int:
+    code = script.format(k=k, count=k, argv=argv)
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600).returncode
 
 
@@ -69,10 +87,12 @@ def test_a_collection_killed_anywhere_resumes_to_the_same_file(tmp_path):
         counts = {key: int(f["data"].attrs[key]) for key in ("attempts", "failures")}
     writes = len(expected) + 2  # each demo's datasets, and the masks after it
     rng = np.random.default_rng(0)
-    # one kill point in each demo
-    for trial, k in enumerate([rng.integers(1, writes // 2), rng.integers(writes // 2, writes)]):
+    # one kill point in each demo, and one after the last demo's flush, before its attempt is counted
+    kills = [(rng.integers(1, writes // 2), DIE_AT), (rng.integers(writes // 2, writes), DIE_AT),
+             (counts["attempts"], DIE_COUNTING)]
+    for trial, (k, script) in enumerate(kills):
         out = tmp_path / f"killed_{trial}.hdf5"
-        assert run_killed([*argv, "--out", str(out)], int(k)) == 137
+        assert run_killed([*argv, "--out", str(out)], int(k), script) == 137
         with h5py.File(out) as f:  # it opens, and holds what was finished
             kept = len(demo_keys(f))
         finished = recordings(out)

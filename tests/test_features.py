@@ -129,3 +129,6 @@ def test_the_command_line_word_none_reaches_the_encoders_as_random_weights():
     assert parse(["segment", "demos.hdf5", "--clip-pretrained", "none"]).clip_pretrained is None
     assert parse(["segment", "demos.hdf5"]).clip_pretrained == DEFAULT_PRETRAINED
     assert parse(["ablate", "demos.hdf5", "--clip-pretrained", "w.pt"]).clip_pretrained == "w.pt"
+    for word in ("none", "None"):  # from Python, a word for no weights is refused, not looked up as a tag
+        with pytest.raises(ValueError, match=f"CLIP weights: expected .* None .*, got the string '{word}'"):
+            ClipFeatures(word)

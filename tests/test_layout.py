@@ -127,10 +127,12 @@ def test_the_study_scripts_are_thin():
     ("sys.argv = ['report.py', '--help']; runpy.run_path('train/report.py', run_name='__main__')",
      ("torch", "robosuite")),
     ("import gazegoal.study; gazegoal.study.write_pages, gazegoal.study.load_episode_rows", ("torch", "robosuite")),
+    *((f"sys.argv = ['{script}', '--help']; runpy.run_path('train/{script}', run_name='__main__')",
+       ("torch", "robosuite", "mujoco")) for script in ("bc.py", "compare.py")),
 ])
 def test_light_imports(code, absent):
     """In a fresh process: the segmenter without h5py, a config without the simulator, the report
-    (its --help, and the study's pages from Python) without torch."""
+    (its --help, and the study's pages from Python) and the training scripts' --help without torch."""
     probe = (f"import runpy, sys\nsys.path.insert(0, 'train')\ntry:\n    {code}\nexcept SystemExit:\n    pass\n"
              f"print(sorted(set({absent!r}) & set(sys.modules)))")
     result = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=ROOT, check=False)

@@ -95,9 +95,9 @@ def parse_args(argv: list[str] | None = None) -> tuple[StudyConfig, TrainConfig]
 
 def main(argv: list[str] | None = None) -> int:
     study, base = parse_args(argv)
+    logs.configure(base.verbose)
     from gazegoal.study.compare import run_comparison, write_results  # torch and the simulator: not for --help
 
-    logs.configure(base.verbose)
     settings = named_settings(study.settings)
     seeds = range(study.first_seed, study.first_seed + study.seeds)
     try:

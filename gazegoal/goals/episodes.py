@@ -72,19 +72,22 @@ def load_episodes(path, space, scheme: str, task: str | None = None, names: list
                 raise DatasetError(f"{path}: data/{key} has 0 steps (its states are empty); collect the dataset "
                                    f"again or delete the demo")
             obs = {k: np.asarray(group[f"obs/{k}"]) for k in space.keys if f"obs/{k}" in group}
-            true = boundaries_from_subtask(np.asarray(group["subtask"])) if scheme == "oracle" or start_subtask else None
-            boundaries = np.asarray(group["subtask_boundaries"]) if scheme == "gaze" else \
-                true if scheme == "oracle" else None
-            resume = _resume(path, key, group, true, start_subtask) if start_subtask else None
+            true_boundaries = None
+            if scheme == "oracle" or start_subtask:
+                true_boundaries = boundaries_from_subtask(np.asarray(group["subtask"]))
+            if scheme == "gaze":
+                boundaries = np.asarray(group["subtask_boundaries"])
+            else:
+                boundaries = true_boundaries if scheme == "oracle" else None
+            resume = _resume(path, key, group, true_boundaries, start_subtask) if start_subtask else None
             episodes.append(Episode(key, space.vector(obs), boundaries, np.asarray(group["states"][0]), resume=resume))
     return episodes, skipped
 
 
-def _resume(path, key: str, group, true: np.ndarray, subtask: int) -> dict:
-    """Where demo ``key`` (its HDF5 ``group``, its ``true`` boundaries) begins its true sub-task
-    ``subtask``: that step's state, the actions executed before it and the index (the keywords of a
-    mid-task start)."""
-    begins = true[1:-1]
+def _resume(path, key: str, group, true_boundaries: np.ndarray, subtask: int) -> dict:
+    """Where demo ``key`` (its HDF5 ``group``) begins its true sub-task ``subtask``: that step's
+    state, the actions executed before it and the index (the keywords of a mid-task start)."""
+    begins = true_boundaries[1:-1]
     if len(begins) < subtask:
         raise DatasetError(f"{path}: data/{key} has {len(begins) + 1} true sub-tasks; it cannot start at "
                            f"sub-task {subtask}")
@@ -114,7 +117,7 @@ def attach_goal_images(path, episodes: list, scheme: str, kind: str, horizon: in
     if kind not in GOAL_IMAGES:
         raise ValueError(f"image goal: expected one of {', '.join(GOAL_IMAGES)}, got {kind!r}")
     if kind == "clip" and embed is None:
-        raise ValueError("clip image goals need an embed function (gazegoal.segmentation.features.ClipFeatures.embed)")
+        raise ValueError("clip image goals need an embed function (goal_image_embed)")
     with open_dataset(path) as f:
         for episode in episodes:
             group = f["data"][episode.name]

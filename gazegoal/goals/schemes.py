@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gazegoal.segmentation.features import DEFAULT_PRETRAINED, missing_checkpoint
+from gazegoal.segmentation.features import DEFAULT_PRETRAINED, missing_checkpoint, spells_none
 
 SCHEMES = ("gaze", "oracle", "fixed", "final", "none")
 GOAL_IMAGES = ("stereo", "clip")
@@ -172,7 +172,7 @@ class GoalSpec:
         if self.images == "clip" and missing_checkpoint(self.clip_pretrained):
             raise GoalSpecError(("clip_pretrained",), f"expected an open_clip tag or a checkpoint file, got "
                                 f"{self.clip_pretrained!r}, which does not exist")
-        if self.images == "clip" and self.clip_pretrained in ("none", "None"):  # one spelling of no weights
+        if self.images == "clip" and spells_none(self.clip_pretrained):
             raise GoalSpecError(("clip_pretrained",), f"expected an open_clip tag, a checkpoint file or None (random "
                                 f"weights), got the string {self.clip_pretrained!r}")
 

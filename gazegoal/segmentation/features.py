@@ -49,6 +49,12 @@ def weights_arg(value: str) -> str | None:
     return None if value == NO_WEIGHTS else value
 
 
+def spells_none(pretrained: str | None) -> bool:
+    """Whether ``pretrained`` is a word for no weights (the command line's, or None printed) rather
+    than None: a caller that meant random weights, which open_clip would take for a tag."""
+    return pretrained in (NO_WEIGHTS, str(None))
+
+
 def missing_checkpoint(pretrained: str | None) -> bool:
     """Whether ``pretrained`` names a checkpoint file (by its suffix, not an open_clip tag) that does not exist."""
     return bool(pretrained) and Path(pretrained).suffix in CHECKPOINT_SUFFIXES and not Path(pretrained).is_file()
@@ -196,6 +202,9 @@ class ClipFeatures(CropFeatures):
     def _load(self):
         import open_clip
 
+        if spells_none(self.pretrained):
+            raise ValueError(f"CLIP weights: expected an open_clip tag, a checkpoint file or None (random weights), "
+                             f"got the string {self.pretrained!r}")
         if missing_checkpoint(self.pretrained):
             raise FileNotFoundError(f"--clip-pretrained {self.pretrained}: no such checkpoint file (expected an open_clip "
                                     f"tag such as {DEFAULT_PRETRAINED}, a checkpoint file, or none)")

@@ -6,16 +6,17 @@ Files, under one results folder (``docs/results/`` for the study)::
 
     <task>/<setting>-<goal_source>-s<seed>.csv   one row per episode (EPISODE_FIELDS) in the training
                                                   region; -<region> before .csv in another
-                                                  (the generalisation study, docs/results-generalization/)
+                                                  (the generalisation study, docs/results-generalization/),
+                                                  -subtask<k> for episodes started at sub-task k
     <task>/runs.csv                               one row per run: its folder, kept epoch and selection score,
                                                   the CPUs that trained and evaluated it (RUN_FIELDS)
 
 A run gives the same weights bit for bit only on the same kind of CPU (docs/training.md), so the
 run's row names the machines; rows of runs made before 2026-12-19 leave them blank.
 
-A pair of settings is compared in one placement region on the training seeds both have, episode by
-episode: the same training seed, episode index and initial state (a mismatch is refused, not
-averaged over).
+A pair of settings is compared in one placement region and from one start sub-task on the training
+seeds both have, episode by episode: the same training seed, episode index and initial state (a
+mismatch is refused, not averaged over).
 """
 
 from __future__ import annotations
@@ -230,7 +231,8 @@ def load_runs(results: Path) -> list[dict]:
 def successes(rows: list[dict], task: str, setting: str, goal_source: str, region: str = TRAIN,
               start_subtask: int = 0) -> dict[int, dict[tuple, bool]]:
     """Per training seed, ``(episode, initial_state) -> success`` of one setting in one region, the
-    episodes started at sub-task ``start_subtask`` (0: from the first state)."""
+    episodes started at sub-task ``start_subtask`` (0: from the first state); ``rows`` as
+    :func:`load_episode_rows` reads them (every field of EPISODE_FIELDS)."""
     out: dict[int, dict[tuple, bool]] = {}
     wanted = (task, setting, goal_source, region, start_subtask)
     for r in rows:
