@@ -10,7 +10,7 @@ from gazegoal.data.files import write_atomic
 from gazegoal.envs.tasks import TASKS
 
 from .intervals import LEVEL
-from .pages import in_order, learned_caveat
+from .pages import in_order
 from .study import HEADLINE, HYPOTHESES, SIDE_STUDIES, SOURCES, load_episode_rows, load_runs
 from .verdicts import comparisons
 
@@ -54,21 +54,20 @@ def headline(tested: list[dict], docs: str) -> list[str]:
         decided = "" if c["holm_verdict"].startswith("undetermined") else f" **{c['holm_verdict']}**"
         return f"{c['mean']:+.2f} ({c['low']:+.2f} to {c['high']:+.2f}){decided}"
 
+    results = Path(docs, "results", "README.md").as_posix()
     against = {h.name: h.against for h in HYPOTHESES if h.name in HEADLINE_HYPOTHESES}
     table = ["| task | goals | " + " | ".join(f"{name}: gaze - {against[name]}" for name in HEADLINE_HYPOTHESES)
              + " |", "| --- | --- |" + " --- |" * len(HEADLINE_HYPOTHESES),
              *[f"| {task}{' ' + sides[side] if side else ''} | {mark.get(source, source)} | "
                + " | ".join(cell(found.get(name)) for name in HEADLINE_HYPOTHESES) + " |"
                for (task, side, source), found in rows.items()]]
-    table += ["", f"gaze - X in success, {LEVEL} interval over training seeds; a verdict where one is reached "
-                  "(after Holm's correction), none where undetermined. H4, H5 and each setting's success: "
-                  f"[the results page]({Path(docs, 'results', 'README.md').as_posix()})."]
+    table += ["", f"gaze - X in success with its {LEVEL} interval over training seeds, **bold** where Holm's "
+                  f"correction reaches a verdict; every setting, H4 and H5: [the results page]({results})."]
     if any(c["source"] == "learned" for c in tested):
-        table += ["", f"† {learned_caveat(Path(docs, 'hypotheses.md').as_posix())}"]
+        table += ["", "† learned goals ran on the placements bc.py's recipe was chosen on: not a clean test "
+                      f"([why]({Path(docs, 'hypotheses.md').as_posix()}#design))."]
     for name, side_mark in sides.items():
-        page = Path(docs, name, "README.md").as_posix()
-        table += ["", f"{side_mark} {SIDE_STUDIES[name].about}: [{name}]({page}); the rows of its task without the "
-                      "mark are the study's own."]
+        table += ["", f"{side_mark} {SIDE_STUDIES[name].about} ([its page]({Path(docs, name, 'README.md').as_posix()}))."]
     return table
 
 
