@@ -23,7 +23,7 @@ def simulated(results: Path, seeds: int = 5, episodes: int = 50) -> None:
     for (setting, region), rate in RATES.items():
         for seed in range(seeds):
             rows = [{"task": "OpenCap", "setting": setting, "goal_source": "demo", "seed": seed, "episode": i,
-                     "initial_state": 1_000_000 + i, "success": bool(rng.random() < rate), "subtasks_done": 1,
+                     "initial_state": 1_000_000 + i, "success": bool(rng.random() < rate), "subtasks_done": int(rng.integers(3)),
                      "steps": 100, "region": region, "distance": {"train": 0, "y-4cm": 4, "arms-6cm": 6}[region],
                      "start_subtask": 0} for i in range(episodes)]
             write_run(results, rows, {"task": "OpenCap", "setting": setting, "goal_source": "demo", "seed": seed,
@@ -108,6 +108,12 @@ def test_report_writes_the_generalisation_page_beside_the_study(tmp_path):
     assert "(interim: 3 of 5 seeds)" in g1
     assert not [line for line in page.splitlines() if line.startswith("| G") and "arms-6cm" in line]
     assert (generalization / "opencap-demo-distance.png").stat().st_size > 0
+    done = {setting: np.mean([r["subtasks_done"] for r in load_episode_rows(generalization)
+                              if (r["setting"], r["region"]) == (setting, "y-4cm")]) for setting in ("gaze", "none")}
+    table = page[page.index("Sub-tasks done per episode"):].splitlines()
+    for setting in ("gaze", "none"):
+        (row,) = [line for line in table[:6] if line.startswith(f"| {setting} |")]
+        assert row.split(" | ")[2] == f"{done[setting]:.2f}", "each region's mean sub-tasks done, from its rows"
 
 
 def test_the_study_lists_its_runs_in_one_order_whatever_order_they_finished_in(tmp_path):

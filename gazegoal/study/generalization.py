@@ -91,8 +91,8 @@ def pooled(per_seed: dict[int, dict[tuple, bool]]) -> tuple[int, int]:
 
 def success_by_region(rows: list[dict], task: str, goal_source: str, setting: str) -> list[dict]:
     """One setting's success in each region it ran in (training region first, then by distance):
-    region, distance, successes, episodes, training seeds and the 95 % Wilson interval of the episodes
-    pooled."""
+    region, distance, successes, episodes, training seeds, the 95 % Wilson interval of the episodes
+    pooled and their mean sub-tasks done (where the failures stop), all from the first state."""
     out = []
     for name in dict.fromkeys(r["region"] for r in rows if (r["task"], r["goal_source"], r["setting"]) ==
                               (task, goal_source, setting)):
@@ -100,8 +100,10 @@ def success_by_region(rows: list[dict], task: str, goal_source: str, setting: st
         wins, n = pooled(per_seed)
         distance = next(r["distance"] for r in rows if r["region"] == name and r["task"] == task)
         low, high = wilson(wins, n)
+        done = [r["subtasks_done"] for r in rows if (r["task"], r["goal_source"], r["setting"], r["region"],
+                                                     r["start_subtask"]) == (task, goal_source, setting, name, 0)]
         out.append({"region": name, "distance": distance, "success": wins, "episodes": n, "seeds": len(per_seed),
-                    "low": low, "high": high})
+                    "low": low, "high": high, "subtasks_done": float(np.mean(done))})
     return sorted(out, key=lambda r: (r["region"] != TRAIN, r["distance"], r["region"]))
 
 

@@ -3,11 +3,12 @@
 table (:mod:`gazegoal.study.expert`); :func:`gazegoal.study.report.write_pages` writes it beside the
 first study's pages.
 
-Per task and goal source: each setting's success in every region it ran in, the figure of success
-against distance from the training region, each setting's drop from the training region, and G1
-and G2 (:mod:`gazegoal.study.generalization`) in each outside region the expert rule admits, with raw and
-Holm-adjusted verdicts; then, where episodes started mid-task, each setting's success from each
-start sub-task and R1. Regions the rule leaves out, or has not decided yet, are named.
+Per task and goal source: each setting's success and sub-tasks done in every region it ran in, the
+figure of success against distance from the training region, each setting's drop from the training
+region, and G1 and G2 (:mod:`gazegoal.study.generalization`) in each outside region the expert rule
+admits, with raw and Holm-adjusted verdicts; then, where episodes started mid-task, each setting's
+success from each start sub-task and R1. Regions the rule leaves out, or has not decided yet, are
+named.
 """
 
 from __future__ import annotations
@@ -79,6 +80,11 @@ def source_section(rows: list[dict], task: str, source: str, used: list[str], fo
     for setting, found in by_setting.items():
         cells = {r["region"]: success_cell(r["success"], r["episodes"], r["seeds"]) for r in found}
         lines.append(f"| {setting} | " + " | ".join(cells.get(name, "") for name in regions) + " |")
+    lines += ["", "Sub-tasks done per episode, the mean over the same episodes (where the failures stop):", "",
+              "| setting | " + " | ".join(regions) + " |", "|---" * (len(regions) + 1) + "|"]
+    for setting, found in by_setting.items():
+        done = {r["region"]: f"{r['subtasks_done']:.2f}" for r in found}
+        lines.append(f"| {setting} | " + " | ".join(done.get(name, "") for name in regions) + " |")
     outside = [name for name in regions if name != "train"]
     lines += ["", f"The drop from the training region per setting (success in the training region minus in the region, {LEVEL} t-interval over "
               "the training seeds; the scenes differ, so episodes pair only through the seed):", "",
