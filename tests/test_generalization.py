@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gazegoal.study.generalization import RELATIVE, chosen_gaze, comparisons, drop, expert_verdict, usable_regions
+from gazegoal.study.generalization import (RELATIVE, chosen_gaze, comparisons, drop, expert_verdict, success_by_region,
+                                           usable_regions)
 from gazegoal.study.study import load_episode_rows, write_run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -23,7 +24,8 @@ def simulated(results: Path, seeds: int = 5, episodes: int = 50) -> None:
     for (setting, region), rate in RATES.items():
         for seed in range(seeds):
             rows = [{"task": "OpenCap", "setting": setting, "goal_source": "demo", "seed": seed, "episode": i,
-                     "initial_state": 1_000_000 + i, "success": bool(rng.random() < rate), "subtasks_done": int(rng.integers(3)),
+                     "initial_state": 1_000_000 + i, "success": bool(rng.random() < rate),
+                     "subtasks_done": (i + seed) % 3,
                      "steps": 100, "region": region, "distance": {"train": 0, "y-4cm": 4, "arms-6cm": 6}[region],
                      "start_subtask": 0} for i in range(episodes)]
             write_run(results, rows, {"task": "OpenCap", "setting": setting, "goal_source": "demo", "seed": seed,
@@ -108,12 +110,22 @@ def test_report_writes_the_generalisation_page_beside_the_study(tmp_path):
     assert "(interim: 3 of 5 seeds)" in g1
     assert not [line for line in page.splitlines() if line.startswith("| G") and "arms-6cm" in line]
     assert (generalization / "opencap-demo-distance.png").stat().st_size > 0
-    done = {setting: np.mean([r["subtasks_done"] for r in load_episode_rows(generalization)
-                              if (r["setting"], r["region"]) == (setting, "y-4cm")]) for setting in ("gaze", "none")}
-    table = page[page.index("Sub-tasks done per episode"):].splitlines()
+    from_start = load_episode_rows(generalization)
+    for setting in ("gaze", "none"):  # mid-task starts that end with every sub-task done stay out of the means
+        write_run(generalization, [r | {"subtasks_done": 2, "start_subtask": 1} for r in from_start
+                                   if (r["setting"], r["seed"], r["region"]) == (setting, 0, "train")],
+                  {"task": "OpenCap", "setting": setting, "goal_source": "demo", "seed": 0, "run": f"run-{setting}-0",
+                   "kept_epoch": 99, "select_success": 1.0, "select_progress": 1.0}, start_subtask=1)
+    assert subprocess.run(report, capture_output=True, text=True, check=False).returncode == 0
+    (in_train, *_) = success_by_region(load_episode_rows(generalization), "OpenCap", "demo", "gaze")
+    assert in_train["subtasks_done"] == np.mean([r["subtasks_done"] for r in from_start
+                                                 if (r["setting"], r["region"]) == ("gaze", "train")])
+    table = (generalization / "README.md").read_text().split("Sub-tasks done per episode")[1].splitlines()
     for setting in ("gaze", "none"):
         (row,) = [line for line in table[:6] if line.startswith(f"| {setting} |")]
-        assert row.split(" | ")[2] == f"{done[setting]:.2f}", "each region's mean sub-tasks done, from its rows"
+        for region, cell in zip(("train", "y-4cm", "arms-6cm"), row.strip("| ").split(" | ")[1:], strict=True):
+            done = [r["subtasks_done"] for r in from_start if (r["setting"], r["region"]) == (setting, region)]
+            assert cell == f"{np.mean(done):.2f}", f"{setting} in {region}: the mean of its rows from the first state"
 
 
 def test_the_study_lists_its_runs_in_one_order_whatever_order_they_finished_in(tmp_path):

@@ -10,7 +10,7 @@ from gazegoal.data.files import write_atomic
 from gazegoal.envs.tasks import TASKS
 
 from .intervals import LEVEL
-from .pages import in_order
+from .pages import in_order, learned_caveat
 from .study import HEADLINE, HYPOTHESES, SIDE_STUDIES, SOURCES, load_episode_rows, load_runs
 from .verdicts import comparisons
 
@@ -61,13 +61,13 @@ def headline(tested: list[dict], docs: str) -> list[str]:
              *[f"| {task}{' ' + sides[side] if side else ''} | {mark.get(source, source)} | "
                + " | ".join(cell(found.get(name)) for name in HEADLINE_HYPOTHESES) + " |"
                for (task, side, source), found in rows.items()]]
-    table += ["", f"gaze - X in success with its {LEVEL} interval over training seeds, **bold** where Holm's "
-                  f"correction reaches a verdict; every setting, H4 and H5: [the results page]({results})."]
+    table += ["", f"gaze - X in success with its {LEVEL} interval over training seeds, and in bold the verdict after "
+                  f"Holm's correction where one is reached; every setting, H4 and H5: [the results page]({results})."]
     if any(c["source"] == "learned" for c in tested):
-        table += ["", "† learned goals ran on the placements bc.py's recipe was chosen on: not a clean test "
-                      f"([why]({Path(docs, 'hypotheses.md').as_posix()}#design))."]
+        table += ["", f"† {learned_caveat(Path(docs, 'hypotheses.md').as_posix(), short=True)}"]
     for name, side_mark in sides.items():
-        table += ["", f"{side_mark} {SIDE_STUDIES[name].about} ([its page]({Path(docs, name, 'README.md').as_posix()}))."]
+        page = Path(docs, name, "README.md").as_posix()
+        table += ["", f"{side_mark} {SIDE_STUDIES[name].about} ([its page]({page}))."]
     return table
 
 

@@ -26,13 +26,19 @@ def in_order(names, order) -> list[str]:
     return sorted(set(names), key=lambda name: (order.index(name) if name in order else len(order), name))
 
 
-def learned_caveat(hypotheses: str) -> str:
+def learned_caveat(hypotheses: str, short: bool = False) -> str:
     """What learned-goal rows carry beside them (docs/hypotheses.md, added 2026-12-16), linking to
-    ``hypotheses`` (the page's path as seen from where the caveat is written)."""
+    ``hypotheses`` (the page's path as seen from where the caveat is written); ``short``: in a line,
+    for README's headline."""
+    if short:
+        return ("Learned goals ran on the placements bc.py's recipe was chosen on: not a clean test "
+                f"([why]({hypotheses}#design)).")
     return ("Learned goals run on fresh placements (seeds 10000 + 1000 s + episode), the ones bc.py's recipe was "
             "chosen on with OpenCap's gaze setting (OpenCap's gaze seeds 0-2 are those very runs), so these rows are "
             f"not a clean test ([hypotheses.md]({hypotheses}#design)); demo goals run on a test set no choice "
             "has seen.")
+
+
 def setting_table(rows: list[dict], task: str, source: str) -> tuple[list[str], list[dict]]:
     """Markdown rows and the bar chart's summary of each setting run on ``task`` with ``source``."""
     lines, summary = [], []

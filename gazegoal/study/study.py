@@ -229,10 +229,11 @@ def load_runs(results: Path) -> list[dict]:
 
 
 def successes(rows: list[dict], task: str, setting: str, goal_source: str, region: str = TRAIN,
-              start_subtask: int = 0) -> dict[int, dict[tuple, bool]]:
+              start_subtask: int = 0, field: str = "success") -> dict[int, dict[tuple, bool]]:
     """Per training seed, ``(episode, initial_state) -> success`` of one setting in one region, the
     episodes started at sub-task ``start_subtask`` (0: from the first state); ``rows`` as
-    :func:`load_episode_rows` reads them (every field of EPISODE_FIELDS)."""
+    :func:`load_episode_rows` reads them (every field of EPISODE_FIELDS). ``field`` names another
+    outcome of the same episodes to return instead (``subtasks_done``)."""
     out: dict[int, dict[tuple, bool]] = {}
     wanted = (task, setting, goal_source, region, start_subtask)
     for r in rows:
@@ -242,7 +243,7 @@ def successes(rows: list[dict], task: str, setting: str, goal_source: str, regio
                 start = f" from sub-task {start_subtask}" if start_subtask else ""
                 raise ValueError(f"{task} {setting!r} {goal_source} seed {r['seed']}: episode {r['episode']}{start} "
                                  f"in {region} appears twice; one run's file per seed, region and start")
-            episodes[(r["episode"], r["initial_state"])] = r["success"]
+            episodes[(r["episode"], r["initial_state"])] = r[field]
     return out
 
 
