@@ -229,12 +229,12 @@ def load_runs(results: Path) -> list[dict]:
 
 
 def successes(rows: list[dict], task: str, setting: str, goal_source: str, region: str = TRAIN,
-              start_subtask: int = 0, field: str = "success") -> dict[int, dict[tuple, bool]]:
+              start_subtask: int = 0, field: str = "success") -> dict[int, dict[tuple, bool | int]]:
     """Per training seed, ``(episode, initial_state) -> success`` of one setting in one region, the
     episodes started at sub-task ``start_subtask`` (0: from the first state); ``rows`` as
     :func:`load_episode_rows` reads them (every field of EPISODE_FIELDS). ``field`` names another
     outcome of the same episodes to return instead (``subtasks_done``)."""
-    out: dict[int, dict[tuple, bool]] = {}
+    out: dict[int, dict[tuple, bool | int]] = {}
     wanted = (task, setting, goal_source, region, start_subtask)
     for r in rows:
         if (r["task"], r["setting"], r["goal_source"], r["region"], r["start_subtask"]) == wanted:
