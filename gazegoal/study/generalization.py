@@ -100,8 +100,8 @@ def success_by_region(rows: list[dict], task: str, goal_source: str, setting: st
         wins, n = pooled(per_seed)
         distance = next(r["distance"] for r in rows if r["region"] == name and r["task"] == task)
         low, high = wilson(wins, n)
-        done = [n for episodes in successes(rows, task, setting, goal_source, name, field="subtasks_done").values()
-                for n in episodes.values()]
+        done = [count for episodes in successes(rows, task, setting, goal_source, name, field="subtasks_done").values()
+                for count in episodes.values()]
         out.append({"region": name, "distance": distance, "success": wins, "episodes": n, "seeds": len(per_seed),
                     "low": low, "high": high, "subtasks_done": float(np.mean(done))})
     return sorted(out, key=lambda r: (r["region"] != TRAIN, r["distance"], r["region"]))
