@@ -660,3 +660,37 @@ def test_learned_goals_start_from_the_test_sets_states_when_asked(data, test_set
     with pytest.raises(ValueError, match="starts=.*expected a learned goal source or goals none"):
         gym.make(env_id("OpenCap"), goal=GoalSpec("fixed", horizon=5, source="demo"), dataset=str(data),
                  starts=str(test_set))
+
+
+def test_a_policy_without_goals_on_the_test_sets_states_is_evaluated_once_for_every_source(data, test_set):
+    """Without goals, a learned source on the test set's states builds the demo source's episodes
+    (the same states, observations and physics step for step), so its evaluation is that one, in
+    the same folder; not where the demo source starts elsewhere (--select nll's validation demos)
+    nor for a policy that sees goals."""
+    import gymnasium as gym
+    import numpy as np
+
+    from gazegoal import env_id
+    from gazegoal.training import TrainConfig
+    from gazegoal.training.rollouts import eval_env_kwargs
+    from gazegoal.training.runs import evaluation_folder
+
+    demo = TrainConfig(goals="none", goal_source="demo", dataset=str(data), test_dataset=str(test_set), test_demos=1,
+                       workers=1)
+    learned = replace(demo, goal_source="learned", learned_starts="test-set")
+    assert learned.evaluated_as == demo
+    assert evaluation_folder(learned, Path("run")) == evaluation_folder(demo, Path("run"))
+    for other in (replace(learned, goals="gaze"), replace(learned, learned_starts="fresh"),
+                  replace(learned, select="nll")):
+        assert other.evaluated_as == other, other
+    envs = [gym.make(env_id("OpenCap"), **eval_env_kwargs(config, ["demo_0"], ["demo_1"]))
+            for config in (demo, learned)]
+    (obs_a, info_a), (obs_b, info_b) = (env.reset(seed=3) for env in envs)
+    assert info_a["demo"] == info_b["demo"] == "demo_0"
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        assert obs_a.keys() == obs_b.keys() and all(np.array_equal(obs_a[k], obs_b[k]) for k in obs_a)
+        action = rng.uniform(-1, 1, envs[0].action_space.shape)
+        (obs_a, *_), (obs_b, *_) = (env.step(action) for env in envs)
+    for env in envs:
+        env.close()

@@ -91,3 +91,17 @@ def test_compare_trains_each_setting_on_its_own_segmentation_and_resumes(dataset
     assert successes(rows, "OpenCap", "none", "learned").keys() == successes(rows, "OpenCap", "none", "learned",
                                                                                  "y-4cm").keys() == {0}
     assert len([r for r in load_runs(results) if (r["setting"], r["goal_source"]) == ("none", "learned")]) == 1
+
+    # learned goals on the test set's states: every setting's rows start where demo goals do, and a
+    # policy without goals is not evaluated again (its episodes are the demo source's)
+    evaluations = set(out.glob("*/*/eval-*"))
+    paired_results = tmp_path / "paired-results"
+    paired = compare(*flags, "--settings", "gaze,none", "--goal-source", "learned", "--learned-starts", "test-set",
+                     "--runs", str(out), "--out", str(tmp_path / "paired"), "--results", str(paired_results))
+    assert paired.returncode == 0 and "train NLL" not in paired.stdout, paired.stderr[-2000:]
+    (new,) = set(out.glob("*/*/eval-*")) - evaluations
+    assert new.parts[-3] == "gaze" and new.name.startswith("eval-learned-")
+    learned = {r["setting"]: r for r in load_episode_rows(paired_results) if r["region"] == "train"}
+    demo = {r["setting"]: r for r in load_episode_rows(results) if (r["goal_source"], r["region"]) == ("demo", "train")}
+    assert learned["gaze"]["initial_state"] == learned["none"]["initial_state"] == str(test_seed)
+    assert learned["none"] | {"goal_source": "demo"} == demo["none"], "none's rows: its demo-source episodes"

@@ -135,19 +135,19 @@ def export_run(results: str | Path, setting: str, config: TrainConfig, evaluatio
 def export_episodes(results: Path, setting: str, config: TrainConfig, metrics: dict) -> Path:
     """A run's evaluated episodes in ``config``'s region as the study's rows (:mod:`gazegoal.study.study`).
     An episode's initial state is named by its placement's seed: the collection seed of the demo the
-    environment started from with demo goals (the episode row names it), the episode's reset seed
-    with learned ones (a fresh placement)."""
+    environment started from (the episode row names it) with demo goals or learned ones on a test
+    set's states, the episode's reset seed for a fresh placement."""
     run_dir = run_folder(config, metrics["data"], metrics["segmentation"])
     path = evaluation_folder(config, run_dir, metrics.get("test")) / "episodes.csv"
     with open(path, newline="") as fh:
         episodes = list(csv.DictReader(fh))
     placement = lambda episode: int(episode["seed"])  # noqa: E731
-    if config.goal_source == "demo":
+    env_kwargs = eval_env_kwargs(config, *split(Path(config.dataset), config.valid_fraction))
+    if config.goal_source == "demo" or "starts" in env_kwargs:
         if any(not e.get("demo") for e in episodes):
             raise ValueError(f"{path}: its episodes do not name the demo they started from (an evaluation made "
                              "before they did); remove the folder and run again to evaluate it anew")
-        where = eval_env_kwargs(config, *split(Path(config.dataset), config.valid_fraction))["dataset"]
-        seeds = demo_seeds(Path(where))
+        seeds = demo_seeds(Path(env_kwargs.get("starts", env_kwargs["dataset"])))
         placement = lambda episode: seeds[episode["demo"]]  # noqa: E731
     distance = region(task_class(config.task), config.eval_region).distance
     rows = [{"task": config.task, "setting": setting, "goal_source": config.goal_source, "seed": config.seed,

@@ -256,6 +256,18 @@ class TrainConfig:
         """Whether the policy sees its sub-goal relative to the achieved goal (never without goals)."""
         return self.goal_input == "relative" and self.goals != "none"
 
+    @property
+    def evaluated_as(self) -> TrainConfig:
+        """The configuration whose evaluation this one's is. A policy without goals started from a
+        test set's initial states runs the very episodes of its demo-source evaluation, since a goal
+        source gives goals alone (``gym.make`` builds the same env): a learned source's evaluation
+        with ``--learned-starts test-set`` is that one, run once, and each source's rows read it."""
+        if self.goals == "none" and self.goal_source != "demo" and self.learned_starts == "test-set":
+            demo = replace(self, goal_source="demo", learned_starts="fresh")
+            if demo.uses_test_set:  # not so with --select nll in the training region (the validation demos)
+                return demo
+        return self
+
     def in_regions(self) -> list[TrainConfig]:
         """One configuration per region of ``--eval-placements``: what each evaluation runs and is named by."""
         return [replace(self, eval_placements=name) for name in self.eval_placements.split(",")]

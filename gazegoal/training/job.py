@@ -127,7 +127,9 @@ def prepare(config: TrainConfig) -> Stages:
 
 
 def prepare_evaluation(config: TrainConfig, stages: Stages) -> Evaluation:
-    """The test set of the evaluation in ``config``'s one region (when it runs on one) and its folder."""
+    """The test set of the evaluation in ``config``'s one region (when it runs on one) and its folder,
+    both of the configuration it is evaluated as (:attr:`TrainConfig.evaluated_as`)."""
+    config = config.evaluated_as
     test = None
     if config.uses_test_set and config.eval_episodes:
         test_path = ensure_test_dataset(config, stages.segmentation)
