@@ -662,11 +662,11 @@ def test_learned_goals_start_from_the_test_sets_states_when_asked(data, test_set
                  starts=str(test_set))
 
 
-def test_a_policy_without_goals_on_the_test_sets_states_is_evaluated_once_for_every_source(data, test_set):
+def test_a_policy_without_goals_on_the_test_sets_states_is_evaluated_once_for_every_source(data, dataset):
     """Without goals, a learned source on the test set's states builds the demo source's episodes
-    (the same states, observations and physics step for step), so its evaluation is that one, in
-    the same folder; not where the demo source starts elsewhere (--select nll's validation demos)
-    nor for a policy that sees goals."""
+    (the same demos in the same order, observations, rewards and ends step for step, from the first
+    state or mid-task), so its evaluation is that one, in the same folder; not where the demo source
+    starts elsewhere (--select nll's validation demos) nor for a policy that sees goals."""
     import gymnasium as gym
     import numpy as np
 
@@ -675,22 +675,26 @@ def test_a_policy_without_goals_on_the_test_sets_states_is_evaluated_once_for_ev
     from gazegoal.training.rollouts import eval_env_kwargs
     from gazegoal.training.runs import evaluation_folder
 
-    demo = TrainConfig(goals="none", goal_source="demo", dataset=str(data), test_dataset=str(test_set), test_demos=1,
-                       workers=1)
+    test_set, _ = dataset  # the demos of ``data`` under another name: a test set of several demos
+    demo = TrainConfig(goals="none", goal_source="demo", dataset=str(data), test_dataset=str(test_set), workers=1)
     learned = replace(demo, goal_source="learned", learned_starts="test-set")
     assert learned.evaluated_as == demo
     assert evaluation_folder(learned, Path("run")) == evaluation_folder(demo, Path("run"))
     for other in (replace(learned, goals="gaze"), replace(learned, learned_starts="fresh"),
                   replace(learned, select="nll")):
         assert other.evaluated_as == other, other
-    envs = [gym.make(env_id("OpenCap"), **eval_env_kwargs(config, ["demo_0"], ["demo_1"]))
-            for config in (demo, learned)]
-    (obs_a, info_a), (obs_b, info_b) = (env.reset(seed=3) for env in envs)
-    assert info_a["demo"] == info_b["demo"] == "demo_0"
     rng = np.random.default_rng(0)
-    for _ in range(5):
-        assert obs_a.keys() == obs_b.keys() and all(np.array_equal(obs_a[k], obs_b[k]) for k in obs_a)
-        action = rng.uniform(-1, 1, envs[0].action_space.shape)
-        (obs_a, *_), (obs_b, *_) = (env.step(action) for env in envs)
-    for env in envs:
-        env.close()
+    for start_subtask in (0, 1):
+        configs = [replace(config, start_subtask=start_subtask) for config in (demo, learned)]
+        envs = [gym.make(env_id("OpenCap"), **eval_env_kwargs(config, ["demo_0"], ["demo_1"])) for config in configs]
+        for seed in range(3):
+            steps = [[env.reset(seed=seed)] for env in envs]
+            assert steps[0][0][1]["demo"] == steps[1][0][1]["demo"] == f"demo_{seed % 2}"
+            for _ in range(5):
+                action = rng.uniform(-1, 1, envs[0].action_space.shape)
+                for env, taken in zip(envs, steps):
+                    taken.append(env.step(action))
+            for a, b in zip(*steps):
+                assert all(np.array_equal(a[0][k], b[0][k]) for k in a[0]) and a[1:-1] == b[1:-1]
+        for env in envs:
+            env.close()

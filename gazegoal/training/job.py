@@ -62,9 +62,9 @@ class Stages:
 
 @dataclass(frozen=True)
 class Evaluation:
-    """What :func:`prepare_evaluation` made ready for one region's evaluation of a run: its
-    configuration (``--eval-placements`` that region), the fingerprint of the test set it runs on
-    (if it runs on one) and its folder."""
+    """What :func:`prepare_evaluation` made ready for one region's evaluation of a run: the
+    configuration it is run as (``--eval-placements`` that region; :attr:`TrainConfig.evaluated_as`),
+    the fingerprint of the test set it runs on (if it runs on one) and its folder."""
 
     config: TrainConfig
     test: str | None
