@@ -662,6 +662,38 @@ def test_learned_goals_start_from_the_test_sets_states_when_asked(data, test_set
                  starts=str(test_set))
 
 
+def test_learned_goals_start_from_the_validation_demos_states_to_choose_between_policies(data, test_set):
+    """--learned-starts validation: every episode starts from a validation demo's initial state (demo
+    i % n of them), learned goals fitted on the training demos, in an evaluation folder that says
+    so; refused with demo goals (their validation is the selection's) and outside the training
+    region (the demos' own)."""
+    import gymnasium as gym
+    import numpy as np
+
+    from gazegoal import env_id
+    from gazegoal.training import TrainConfig
+    from gazegoal.training.rollouts import eval_env_kwargs
+    from gazegoal.training.runs import evaluation_folder
+
+    config = TrainConfig(goals="fixed", horizon=5, goal_source="learned", learned_starts="validation",
+                         dataset=str(data), test_dataset=str(test_set), workers=1)
+    assert not config.uses_test_set
+    assert evaluation_folder(config, Path("run")).name.startswith("eval-learned-validation-")
+    kwargs = eval_env_kwargs(config, ["demo_0"], ["demo_1"])
+    assert kwargs["starts"] == str(data) and kwargs["start_demos"] == ["demo_1"] and kwargs["demos"] == ["demo_0"]
+    env = gym.make(env_id("OpenCap"), **kwargs)
+    with h5py.File(data) as f:
+        for seed in range(2):
+            _, info = env.reset(seed=seed)
+            assert info["demo"] == "demo_1", "the validation demo alone, never a training one"
+            assert np.array_equal(env.unwrapped.task.get_state(), f["data/demo_1/states"][0])
+    env.close()
+    for wrong in ({"goal_source": "demo"}, {"eval_placements": "train,y-4cm"}):
+        with pytest.raises(ValueError, match="--learned-starts validation: expected a learned goal source .* in the "
+                                             "training region"):
+            replace(config, **wrong)
+
+
 def test_a_policy_without_goals_on_the_test_sets_states_is_evaluated_once_for_every_source(data, dataset):
     """Without goals, a learned source on the test set's states builds the demo source's episodes
     (the same demos in the same order, observations, rewards and ends step for step, from the first

@@ -105,3 +105,26 @@ def test_compare_trains_each_setting_on_its_own_segmentation_and_resumes(dataset
     demo = {r["setting"]: r for r in load_episode_rows(results) if (r["goal_source"], r["region"]) == ("demo", "train")}
     assert learned["gaze"]["initial_state"] == learned["none"]["initial_state"] == str(test_seed)
     assert learned["none"] | {"goal_source": "demo"} == demo["none"], "none's rows: its demo-source episodes"
+
+    # learned goals from the validation demos' states choose between policies: no test rows, only the
+    # run's validation score in its row, which a later evaluation of the run keeps
+    chooser = tmp_path / "choice"
+    valid = compare(*flags, "--settings", "gaze", "--goal-source", "learned", "--learned-starts", "validation",
+                    "--runs", str(out), "--out", str(tmp_path / "valid"), "--results", str(chooser))
+    assert valid.returncode == 0 and "train NLL" not in valid.stdout, valid.stderr[-2000:]
+    (metrics,) = (out / "gaze").glob("*/eval-learned-validation-*/metrics.json")
+    metrics = json.loads(metrics.read_text())
+    assert [p.name for p in (chooser / "OpenCap").glob("*.csv")] == ["runs.csv"], "no test rows"
+    (run,) = load_runs(chooser)
+    assert (float(run["valid_success"]), float(run["valid_progress"])) == (metrics["success_rate"],
+                                                                            metrics["mean_subtasks_done"])
+    later = compare(*flags, "--settings", "gaze", "--goal-source", "learned", "--learned-starts", "test-set",
+                    "--runs", str(out), "--out", str(tmp_path / "later"), "--results", str(chooser))
+    assert later.returncode == 0, later.stderr[-2000:]
+    (again,) = load_runs(chooser)
+    assert again == run, "the test-set evaluation keeps the validation score"
+    assert (chooser / "OpenCap" / "gaze-learned-s0.csv").exists()
+    more = compare(*flags, "--settings", "gaze", "--goal-source", "learned", "--learned-starts", "validation",
+                   "--eval-episodes", "2", "--runs", str(out), "--out", str(tmp_path / "valid"))
+    assert more.returncode == 2
+    assert "--eval-episodes: expected at most 1 with --learned-starts validation" in more.stderr

@@ -185,3 +185,34 @@ def test_a_seeds_episodes_from_the_start_and_from_mid_task_are_kept_apart():
     assert successes(rows, "OpenCap", "gaze", "demo", "train", 1) == {0: {(0, 7): False}}
     with pytest.raises(ValueError, match="seed 0: episode 0 from sub-task 1 in train appears twice"):
         successes([*rows, row(1, True)], "OpenCap", "gaze", "demo", "train", 1)
+
+
+def test_g3_compares_gaze_with_the_horizon_chosen_under_each_goal_source(tmp_path):
+    """G3's fixed horizon is chosen on the selection rollouts for demo goals and on the validation
+    demos' rollouts with learned goals (a run row's own score, which a later evaluation's row keeps);
+    G3 pairs gaze with that horizon in each region, and waits while a horizon has not run."""
+    from gazegoal.study.generalization_page import fixed_choice
+    from gazegoal.study.study import FIXED, best_fixed, load_runs, write_run_row
+
+    def run(horizon: str, seed: int, select: str, **valid) -> dict:
+        return {"task": "OpenCap", "setting": horizon, "goal_source": "learned", "seed": seed, "run": "r",
+                "select_success": select, "select_progress": "1", **valid}
+
+    for horizon, select, valid in zip(FIXED, ("0.9", "0.5", "0.6"), ("0.2", "0.4", "0.7")):
+        for seed in range(2):
+            write_run_row(tmp_path, run(horizon, seed, select, valid_success=valid, valid_progress="1"))
+    write_run(tmp_path, [], run(FIXED[2], 0, "0.6"))  # its test-set evaluation, after the validation
+    runs = load_runs(tmp_path)
+    assert [r["valid_success"] for r in runs if r["setting"] == FIXED[2]] == ["0.7", "0.7"], "kept"
+    assert best_fixed(runs, "OpenCap") == FIXED[0], "demo goals: the selection's choice"
+    assert best_fixed(runs, "OpenCap", "learned") == FIXED[2], "learned goals: their own validation's"
+    fixed, how = fixed_choice(runs, "OpenCap", "learned")
+    assert fixed == FIXED[2] and "on 2 of 5 training seeds (the choice can still change)" in how
+    assert fixed_choice([r for r in runs if r["setting"] != FIXED[1]], "OpenCap", "learned")[0] is None
+
+    rows = [{"task": "OpenCap", "setting": setting, "goal_source": "learned", "seed": seed, "episode": i,
+             "initial_state": i, "success": success, "region": "y-4cm", "start_subtask": 0}
+            for seed in range(3) for i in range(10) for setting, success in (("gaze", i < 8), (FIXED[2], i < 3))]
+    (g3,) = [c for c in comparisons(rows, "OpenCap", "learned", ["y-4cm"], fixed=FIXED[2]) if c.hypothesis == "G3"]
+    assert np.isclose(g3.interval.mean, 0.5) and g3.interval.seeds == 3
+    assert not [c for c in comparisons(rows, "OpenCap", "learned", ["y-4cm"]) if c.hypothesis == "G3"]

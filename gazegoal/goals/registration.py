@@ -35,6 +35,7 @@ def make_env(
     control_loop: str = DEFAULT_LOOP,
     placements: str = TRAIN,
     starts: str | None = None,
+    start_demos: list[str] | None = None,
     start_subtask: int = 0,
     **goal_fields,
 ):
@@ -46,18 +47,17 @@ def make_env(
     the physics substeps (:mod:`gazegoal.envs.control`), ``placements`` the region a reset draws
     objects and arms from (:mod:`gazegoal.envs.placements`; a demo's initial state replaces it).
     ``starts`` names a dataset whose demos' initial states every episode starts from instead (learned
-    goals, or none, on a test set's states). ``start_subtask`` k >= 1 starts each episode from its
-    demo mid-task instead: where the demo's true sub-task k begins, the free hands moved by a seeded
-    offset (:class:`~gazegoal.envs.gym_env.MidTaskStart`); the goal source starts at that sub-task.
+    goals, or none, on a test set's states; ``start_demos`` picks its demos, default all).
+    ``start_subtask`` k >= 1 starts each episode from its demo mid-task instead: where the demo's
+    true sub-task k begins, the free hands moved by a seeded offset
+    (:class:`~gazegoal.envs.gym_env.MidTaskStart`); the goal source starts at that sub-task.
     """
     goal = goal_from_keywords(goal, goal_fields)
     if starts is not None and goal.goals != "none" and goal.source == "demo":
         raise ValueError(f"starts={starts!r}: expected a learned goal source or goals none, got goal source 'demo' "
                          f"(demo goals start from their own demos)")
     if starts is None and goal.goals == "none" and dataset is not None and goal.source == "demo":
-        starts, names = dataset, demos
-    else:
-        names = None
+        starts, start_demos = dataset, demos
     demo_goals = goal.goals != "none" and goal.source == "demo"
     if start_subtask < 0 or (start_subtask and not (demo_goals or starts is not None)):
         raise ValueError(f"start_subtask={start_subtask}: expected 0, or >= 1 for episodes that start from demos "
@@ -71,7 +71,7 @@ def make_env(
     space = GoalSpace.from_tolerances(base.goal_tolerances)
     source = None
     if starts is not None:
-        episodes, _ = load_episodes(starts, space, "final", task=task, names=names, start_subtask=start_subtask)
+        episodes, _ = load_episodes(starts, space, "final", task=task, names=start_demos, start_subtask=start_subtask)
         base = DemoStarts(base, [episode.initial_state for episode in episodes], [episode.name for episode in episodes],
                           [episode.resume for episode in episodes] if start_subtask else None)
     if goal.goals != "none":

@@ -29,7 +29,7 @@ The modules, one job each:
     headline.py            README's headline block of the main comparisons
     report.py              every page of a results folder written from its files
     generalization.py      the generalisation study: the expert rule that admits a placement region,
-                           success by region, G1 and G2 per outside region
+                           success by region, G1-G4 per outside region
     generalization_page.py the generalisation study's page
     expert.py              the scripted expert in each placement region: its episodes and table
     plots.py               the figures: success bars, paired differences, the dose-response, success

@@ -38,7 +38,7 @@ from gazegoal.training.rollouts import eval_env_kwargs
 from gazegoal.training.runs import cpu_kind, evaluation_folder, run_folder
 
 from .plots import result_bars
-from .study import COPIED, PERTURBATIONS, SEGMENTER_VARIANTS, SETTINGS, key, setting_summary, write_run
+from .study import COPIED, PERTURBATIONS, SEGMENTER_VARIANTS, SETTINGS, key, setting_summary, write_run, write_run_row
 
 Grid = list[tuple[str, TrainConfig]]  # every run of a comparison: its setting and its configuration
 
@@ -136,8 +136,20 @@ def export_episodes(results: Path, setting: str, config: TrainConfig, metrics: d
     """A run's evaluated episodes in ``config``'s region as the study's rows (:mod:`gazegoal.study.study`).
     An episode's initial state is named by its placement's seed: the collection seed of the demo the
     environment started from (the episode row names it) with demo goals or learned ones on a test
-    set's states, the episode's reset seed for a fresh placement."""
+    set's states, the episode's reset seed for a fresh placement. Rollouts from the validation demos
+    (``--learned-starts validation``) are no test: they give the run's row its validation score
+    alone. Returns the file written."""
     run_dir = run_folder(config, metrics["data"], metrics["segmentation"])
+    log = json.loads((run_dir / "train_log.json").read_text())
+    kept = next((entry for entry in log if entry.get("kept")), {})
+    run = {"task": config.task, "setting": setting, "goal_source": config.goal_source, "seed": config.seed,
+           "run": run_dir.name, "kept_epoch": kept.get("epoch", ""), "select_success": kept.get("select_success", ""),
+           "select_progress": kept.get("select_progress", ""),
+           "trained_on": cpu_kind(json.loads((run_dir / "machine.json").read_text())),
+           "evaluated_on": cpu_kind(metrics["machine"]) if "machine" in metrics else ""}
+    if config.learned_starts == "validation":
+        return write_run_row(results, run | {"valid_success": metrics["success_rate"],
+                                             "valid_progress": metrics["mean_subtasks_done"]})
     path = evaluation_folder(config, run_dir, metrics.get("test")) / "episodes.csv"
     with open(path, newline="") as fh:
         episodes = list(csv.DictReader(fh))
@@ -154,15 +166,7 @@ def export_episodes(results: Path, setting: str, config: TrainConfig, metrics: d
              "episode": e["episode"], "initial_state": placement(e), "success": e["success"],
              "subtasks_done": e["progress"], "steps": e["length"], "region": config.eval_region,
              "distance": f"{distance:g}", "start_subtask": config.start_subtask} for e in episodes]
-    log = json.loads((run_dir / "train_log.json").read_text())
-    kept = next((entry for entry in log if entry.get("kept")), {})
-    return write_run(results, rows, {"task": config.task, "setting": setting, "goal_source": config.goal_source,
-                                     "seed": config.seed, "run": run_dir.name, "kept_epoch": kept.get("epoch", ""),
-                                     "select_success": kept.get("select_success", ""),
-                                     "select_progress": kept.get("select_progress", ""),
-                                     "trained_on": cpu_kind(json.loads((run_dir / "machine.json").read_text())),
-                                     "evaluated_on": cpu_kind(metrics["machine"]) if "machine" in metrics else ""},
-                     config.eval_region, config.start_subtask)
+    return write_run(results, rows, run, config.eval_region, config.start_subtask)
 
 
 def result_rows(grid: Grid, evaluations: list[list[dict]]) -> list[dict]:

@@ -10,14 +10,15 @@ there are its own rather than the scene's (docs/hypotheses.md, the expert rule a
 * **G1**: gaze - none, paired by training seed and initial state;
 * **G2**: seed s's (gaze - none) outside minus its (gaze - none) in the training region: whether
   gaze loses less than no goals when the scene moves (the interaction);
+* **G3**: gaze - the fixed horizon chosen on the validation demos under the same goal source
+  (:func:`~gazegoal.study.study.best_fixed`);
 * **G4**: gaze on the relative goal input - gaze on the absolute one;
 * **R1**: gaze - none from mid-task starts (:func:`mid_task`), in the training region.
 
-"gaze" in G1 and G2 is the input :func:`chosen_gaze` picks on the training region's selection
+"gaze" in G1-G3 is the input :func:`chosen_gaze` picks on the training region's selection
 rollouts. Each hypothesis is a family over the outside regions: Holm's correction within it, each
 direction read against :data:`~gazegoal.study.intervals.ALPHA`, as the first study does; R1 is one
-comparison per task and goal source. G3 needs runs that have not been made (the fixed horizon
-chosen under each goal source).
+comparison per task and goal source.
 
 >>> expert_verdict(91, 100, 95, 100), expert_verdict(89, 100, 95, 100), expert_verdict(40, 40, 40, 40)
 ('yes', 'no', 'open (40 of 100 seeds)')
@@ -38,12 +39,13 @@ from .study import RELATIVE, paired, selection_scores, successes
 MARGIN, FULL = 5, 100  # a region is used where the expert fails on at most 5 more of 100 seeds than in training
 SEEDS = {"OpenCap": 5, "WrapCandy": 5, "MoveFlask": 3}  # the design's training seeds per task
 HYPOTHESES = {"G1": "gaze - none outside", "G2": "(gaze - none) outside - (gaze - none) in training",
-              "G4": "gaze relative - gaze outside", "R1": "gaze - none from mid-task starts"}
-OUTSIDE = ("G1", "G2", "G4")  # the hypotheses tested in each outside region, a family each
+              "G3": "gaze - the chosen fixed horizon outside", "G4": "gaze relative - gaze outside",
+              "R1": "gaze - none from mid-task starts"}
+OUTSIDE = ("G1", "G2", "G3", "G4")  # the hypotheses tested in each outside region, a family each
 
 
 def chosen_gaze(runs: list[dict], task: str) -> str:
-    """The gaze setting of G1 and G2 on ``task`` (docs/hypotheses.md, fixed 2026-12-23): :data:`RELATIVE`
+    """The gaze setting of G1-G3 on ``task`` (docs/hypotheses.md, fixed 2026-12-23): :data:`RELATIVE`
     where the kept epochs' selection successes (``runs.csv``), summed exactly over the training seeds
     both inputs have, exceed the absolute input's; "gaze" on a tie or without relative runs."""
     scores = selection_scores(runs, task, ("gaze", RELATIVE))
@@ -140,17 +142,21 @@ class Comparison:
         return "supported" if self.holm_above < ALPHA else "refuted" if self.holm_below < ALPHA else "undetermined"
 
 
-def comparisons(rows: list[dict], task: str, goal_source: str, outside: list[str], gaze: str = "gaze") -> list[Comparison]:
-    """G1 and G2 (``gaze`` against none) and G4 (the relative input against the absolute) in each
-    region of ``outside`` where both sides have run (G2: in the training region too, on the seeds all
-    four evaluations share), Holm-corrected within each hypothesis."""
+def comparisons(rows: list[dict], task: str, goal_source: str, outside: list[str], gaze: str = "gaze",
+                fixed: str | None = None) -> list[Comparison]:
+    """G1 and G2 (``gaze`` against none), G3 (``gaze`` against the chosen ``fixed`` horizon, once
+    chosen) and G4 (the relative input against the absolute) in each region of ``outside`` where both
+    sides have run (G2: in the training region too, on the seeds all four evaluations share),
+    Holm-corrected within each hypothesis."""
     inside = paired(rows, task, goal_source, gaze, "none")
     out = []
     for hypothesis in OUTSIDE:
         family = []
-        for name in outside:
+        for name in outside if hypothesis != "G3" or fixed else ():
             if hypothesis == "G4":
                 away = paired(rows, task, goal_source, RELATIVE, "gaze", name)
+            elif hypothesis == "G3":
+                away = paired(rows, task, goal_source, gaze, fixed, name)
             else:
                 away = paired(rows, task, goal_source, gaze, "none", name)
             if hypothesis == "G2":

@@ -5,7 +5,7 @@ first study's pages.
 
 Per task and goal source: each setting's success and sub-tasks done in every region it ran in, the
 figure of success against distance from the training region, each setting's drop from the training
-region, and G1 and G2 (:mod:`gazegoal.study.generalization`) in each outside region the expert rule
+region, and G1-G4 (:mod:`gazegoal.study.generalization`) in each outside region the expert rule
 admits, with raw and Holm-adjusted verdicts; then, where episodes started mid-task, each setting's
 success from each start sub-task and R1. Regions the rule leaves out, or has not decided yet, are
 named.
@@ -25,7 +25,7 @@ from .generalization import (HYPOTHESES, SEEDS, chosen_gaze, comparisons, drop, 
                              success_by_region, usable_regions)
 from .intervals import LEVEL
 from .plots import success_by_distance
-from .study import SOURCES, load_episode_rows, load_runs, successes
+from .study import FIXED, SOURCES, best_fixed, fixed_seeds, load_episode_rows, load_runs, successes
 
 EXPERT = "expert/episodes.csv"  # the expert's episodes, in the study's folder
 
@@ -54,7 +54,7 @@ def write_generalization_page(folder: Path) -> str:
         for source in [s for s in SOURCES if (task, s) in ran_from_start | ran_mid_task]:
             gaze = chosen_gaze(runs, task)
             if (task, source) in ran_from_start:
-                section, n = source_section(rows, task, source, used, folder, gaze)
+                section, n = source_section(rows, task, source, used, folder, gaze, fixed_choice(runs, task, source))
                 lines += section
                 compared += n
             if (task, source) in ran_mid_task:
@@ -65,11 +65,25 @@ def write_generalization_page(folder: Path) -> str:
     return f"{folder / 'README.md'}: {len(every)} episodes, {compared} paired comparisons"
 
 
+def fixed_choice(runs: list[dict], task: str, source: str) -> tuple[str | None, str]:
+    """G3's fixed horizon on ``task`` under ``source`` (None until every horizon has run) and the
+    page's sentence on how it was chosen."""
+    fixed = best_fixed(runs, task, source)
+    on = ("the kept epochs' selection rollouts (the validation demos with their own goals)" if source == "demo" else
+          f"rollouts from the validation demos' states with {source} goals (`--learned-starts validation`)")
+    if fixed is None:
+        return None, f"G3 waits for the validation of every fixed horizon ({', '.join(FIXED)}), scored on {on}."
+    seeds = fixed_seeds(runs, task, source)
+    interim = (f" on {seeds} of {SEEDS[task]} training seeds (the choice can still change)" if seeds < SEEDS[task]
+               else "")
+    return fixed, f"G3's fixed horizon is `{fixed}`, the best of {', '.join(FIXED)} on {on}{interim}."
+
+
 def source_section(rows: list[dict], task: str, source: str, used: list[str], folder: Path,
-                   gaze: str = "gaze") -> tuple[list[str], int]:
+                   gaze: str = "gaze", fixed: tuple[str | None, str] = (None, "")) -> tuple[list[str], int]:
     """One task and goal source's section (its figure written into ``folder``): success by region,
-    each setting's drop, G1 and G2 (``gaze``: the input chosen) and G4 in the ``used`` outside
-    regions; and how many comparisons it shows."""
+    each setting's drop, G1 and G2 (``gaze``: the input chosen), G3 (against ``fixed``: the horizon
+    chosen, and how) and G4 in the ``used`` outside regions; and how many comparisons it shows."""
     settings = list(dict.fromkeys(r["setting"] for r in rows if (r["task"], r["goal_source"]) == (task, source)))
     by_setting = {s: success_by_region(rows, task, source, s) for s in settings}
     regions = list(dict.fromkeys(r["region"] for found in by_setting.values() for r in found))
@@ -93,15 +107,15 @@ def source_section(rows: list[dict], task: str, source: str, used: list[str], fo
         drops = [drop(rows, task, source, setting, name) for name in outside]
         lines.append(f"| {setting} | " + " | ".join(f"{d.mean:+.3f} ({d.low:+.3f} to {d.high:+.3f})" if d else ""
                                                    for d in drops) + " |")
-    tested = comparisons(rows, task, source, used, gaze)
-    lines += ["", f"G1 and G2 compare `{gaze}` with none: the goal input chosen on the selection rollouts in the "
-              "training region (hypotheses.md, fixed 2026-12-23)."]
+    tested = comparisons(rows, task, source, used, gaze, fixed[0])
+    lines += ["", f"G1-G3 take `{gaze}`: the goal input chosen on the selection rollouts in the training region "
+              f"(hypotheses.md, fixed 2026-12-23). {fixed[1]}".rstrip()]
     lines += ["", "| hypothesis | region | seeds | mean | interval | p above / below 0 | Holm-adjusted | verdict | "
               "after Holm |", "|---|---|---|---|---|---|---|---|---|"]
     lines += [comparison_row(c, task) for c in tested]
     if not tested:
-        lines.append("| G1, G2, G4 | | | | | | | not run: gaze and none (G4: both goal inputs) in a used outside "
-                     "region | |")
+        lines.append("| G1-G4 | | | | | | | not run: gaze and none (G3: the chosen fixed horizon; G4: both goal "
+                     "inputs) in a used outside region | |")
     return [*lines, ""], len(tested)
 
 

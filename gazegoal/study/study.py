@@ -9,7 +9,8 @@ Files, under one results folder (``docs/results/`` for the study)::
                                                   (the generalisation study, docs/results-generalization/),
                                                   -subtask<k> for episodes started at sub-task k
     <task>/runs.csv                               one row per run: its folder, kept epoch and selection score,
-                                                  the CPUs that trained and evaluated it (RUN_FIELDS)
+                                                  the CPUs that trained and evaluated it (RUN_FIELDS),
+                                                  its learned goals' validation score where run
 
 A run gives the same weights bit for bit only on the same kind of CPU (docs/training.md), so the
 run's row names the machines; rows of runs made before 2026-12-19 leave them blank.
@@ -41,7 +42,10 @@ EPISODE_FIELDS = ("task", "setting", "goal_source", "seed", "episode", "initial_
 # written before them stand for: every episode of the first study started at the beginning, in training
 LATER_FIELDS = {"region": TRAIN, "distance": "0", "start_subtask": "0"}
 RUN_FIELDS = ("task", "setting", "goal_source", "seed", "run", "kept_epoch", "select_success", "select_progress",
-              "trained_on", "evaluated_on")
+              "trained_on", "evaluated_on", "valid_success", "valid_progress")
+# a learned-goal row's validation rollouts with its own source (--learned-starts validation), which
+# that evaluation alone writes and every later evaluation of the run keeps
+VALIDATION_FIELDS = ("valid_success", "valid_progress")
 # the lines around the headline table that train/report.py writes into the project's README
 HEADLINE = ("<!-- headline: train/report.py writes the table below; do not edit by hand -->", "<!-- /headline -->")
 RELATIVE = "gaze relative"  # the generalisation study's gaze sub-goals on the relative goal input (G4)
@@ -185,12 +189,21 @@ def write_run(results: Path, episodes: list[dict], run: dict, region: str = TRAI
         if row.get("region", region) != region:
             raise ValueError(f"{path}: episode {row.get('episode')} is from region {row['region']!r}, not {region!r}")
     write_csv(path, [LATER_FIELDS | {"region": region} | row for row in episodes], EPISODE_FIELDS)
-    index = path.parent / "runs.csv"
-    same = lambda row: all(str(row[k]) == str(run[k]) for k in ("setting", "goal_source", "seed"))  # noqa: E731
-    rows = [row for row in _read(index) if not same(row)] if index.exists() else []
-    order = lambda row: (str(row["setting"]), str(row["goal_source"]), int(row["seed"]))  # noqa: E731  (stable diffs)
-    write_csv(index, sorted(rows + [run], key=order), RUN_FIELDS)
+    write_run_row(results, run)
     return path
+
+
+def write_run_row(results: Path, run: dict) -> Path:
+    """``run``'s row in ``<task>/runs.csv``, in place of an earlier row of the same setting, goal
+    source and seed, whose :data:`VALIDATION_FIELDS` it keeps unless it has its own. Returns the file."""
+    index = Path(results) / run["task"] / "runs.csv"
+    same = lambda row: all(str(row[k]) == str(run[k]) for k in ("setting", "goal_source", "seed"))  # noqa: E731
+    rows = _read(index) if index.exists() else []
+    kept = {k: row.get(k, "") for row in rows if same(row) for k in VALIDATION_FIELDS}
+    order = lambda row: (str(row["setting"]), str(row["goal_source"]), int(row["seed"]))  # noqa: E731  (stable diffs)
+    index.parent.mkdir(parents=True, exist_ok=True)
+    write_csv(index, sorted([row for row in rows if not same(row)] + [kept | run], key=order), RUN_FIELDS)
+    return index
 
 
 def _read(path: Path) -> list[dict]:
@@ -299,26 +312,31 @@ def paired(rows: list[dict], task: str, goal_source: str, a: str, b: str, region
     return diffs
 
 
-def selection_scores(runs: list[dict], task: str,
-                     settings: tuple[str, ...] = FIXED) -> dict[str, dict[int, tuple[Fraction, Fraction]]]:
+def selection_scores(runs: list[dict], task: str, settings: tuple[str, ...] = FIXED,
+                     goal_source: str = "demo") -> dict[str, dict[int, tuple[Fraction, Fraction]]]:
     """Per setting of ``settings`` (the fixed horizons) that has run on ``task``, per training seed,
-    its kept checkpoint's selection success and sub-tasks done (validation demos with their own goals, never the test episodes), as
-    exact fractions of the selection's own counts, so that equal scores compare equal. A seed counts
-    once: its learned-goal row evaluates the same policy as its demo-goal row."""
+    its kept checkpoint's success and sub-tasks done on the validation demos, never the test
+    episodes, as exact fractions of the rollouts' own counts, so that equal scores compare equal.
+    With demo goals those of the selection (the validation demos with their own goals; a seed counts
+    once: its learned-goal row evaluates the same policy); with a learned ``goal_source`` its rows'
+    rollouts from the validation demos' states with that source (:data:`VALIDATION_FIELDS`)."""
+    success, progress = ("select_success", "select_progress") if goal_source == "demo" else VALIDATION_FIELDS
     scores: dict[str, dict[int, tuple[Fraction, Fraction]]] = {}
     for r in runs:
-        if r["task"] == task and r["setting"] in settings and r["select_success"] not in ("", None):
-            scores.setdefault(r["setting"], {})[int(r["seed"])] = (Fraction(str(r["select_success"])),
-                                                                   Fraction(str(r["select_progress"])))
+        if (r["task"] == task and r["setting"] in settings and r.get(success) not in ("", None)
+                and (goal_source == "demo" or r["goal_source"] == goal_source)):
+            scores.setdefault(r["setting"], {})[int(r["seed"])] = (Fraction(str(r[success])),
+                                                                   Fraction(str(r[progress])))
     return scores
 
 
-def fixed_ranking(runs: list[dict], task: str) -> list[tuple[str, tuple[Fraction, Fraction]]]:
-    """The fixed horizons best first, each with its mean selection (success, sub-tasks done) over its
-    seeds: more success first, then more sub-tasks done, then the shorter horizon (docs/hypotheses.md's
-    tie rule, on exact means); empty until every horizon has run (H1 is against the best of all
-    three, never of those that happen to have run)."""
-    scores = selection_scores(runs, task)
+def fixed_ranking(runs: list[dict], task: str,
+                  goal_source: str = "demo") -> list[tuple[str, tuple[Fraction, Fraction]]]:
+    """The fixed horizons best first, each with its mean validation (success, sub-tasks done) over its
+    seeds (:func:`selection_scores` under ``goal_source``): more success first, then more sub-tasks
+    done, then the shorter horizon (docs/hypotheses.md's tie rule, on exact means); empty until every
+    horizon has run (H1 is against the best of all three, never of those that happen to have run)."""
+    scores = selection_scores(runs, task, goal_source=goal_source)
     if len(scores) < len(FIXED):
         return []
     means = {setting: tuple(sum(v[i] for v in scores[setting].values()) / len(scores[setting]) for i in (0, 1))
@@ -326,11 +344,12 @@ def fixed_ranking(runs: list[dict], task: str) -> list[tuple[str, tuple[Fraction
     return sorted(means.items(), key=lambda item: (-item[1][0], -item[1][1], FIXED.index(item[0])))
 
 
-def best_fixed(runs: list[dict], task: str) -> str | None:
-    """H1's fixed horizon on ``task`` (:func:`fixed_ranking`'s first), one choice for both goal
-    sources: selection rollouts run on the validation demos with their own goals; None until every
-    horizon has run."""
-    ranking = fixed_ranking(runs, task)
+def best_fixed(runs: list[dict], task: str, goal_source: str = "demo") -> str | None:
+    """The fixed horizon :func:`fixed_ranking` puts first under ``goal_source``; None until every
+    horizon has run. The first study's H1 takes the demo-goal choice for both goal sources (its
+    selection rollouts alone ran on the validation demos); the generalisation study's G3 chooses
+    under each source."""
+    ranking = fixed_ranking(runs, task, goal_source)
     return ranking[0][0] if ranking else None
 
 
@@ -341,8 +360,9 @@ def tied_with_best(runs: list[dict], task: str) -> list[str]:
     return [setting for setting, score in ranking[1:] if score == ranking[0][1]]
 
 
-def fixed_seeds(runs: list[dict], task: str) -> int:
-    """The fewest training seeds any fixed horizon has on ``task``: until each has all its seeds,
-    the choice of H1's horizon, and so H1's verdict, can still change."""
-    scores = selection_scores(runs, task)
+def fixed_seeds(runs: list[dict], task: str, goal_source: str = "demo") -> int:
+    """The fewest training seeds any fixed horizon has a validation score for on ``task`` under
+    ``goal_source``: until each has all its seeds, the choice of the horizon, and so H1's or G3's
+    verdict, can still change."""
+    scores = selection_scores(runs, task, goal_source=goal_source)
     return min((len(scores.get(setting, {})) for setting in FIXED), default=0)

@@ -35,7 +35,7 @@ from gazegoal.segmentation.features import DEFAULT_PRETRAINED
 RAY_ADDRESSES = ("auto", "HOST:6379", "ray://HOST:10001")
 SELECTIONS = ("rollouts", "nll")  # how the kept epoch is chosen (--select)
 LR_SCHEDULES = ("constant", "cosine")  # --lr-schedule
-LEARNED_STARTS = ("fresh", "test-set")  # --learned-starts
+LEARNED_STARTS = ("fresh", "test-set", "validation")  # --learned-starts
 GOAL_INPUTS = ("absolute", "relative")  # --goal-input
 TEST_SEED = 1_000_000  # the first seed of a test set's collection: past any training collection's
 # the field of TrainConfig that gives each GoalSpec field: flat flags, as run names hash them (runs.py)
@@ -141,7 +141,9 @@ class TrainConfig:
                                role=Role.EVALUATION, added=TRAIN)
     learned_starts: str = arg("fresh", "where episodes of the learned sources start: fresh (placements drawn in the "
                                        "region from the episode seeds) | test-set (the region's test-set initial "
-                                       "states, those demo goals start from: the generalisation study's pairing)",
+                                       "states, those demo goals start from: the generalisation study's pairing) | "
+                                       "validation (one episode from each validation demo's initial state, in order: "
+                                       "choosing between policies with learned goals, never a test)",
                               role=Role.EVALUATION, added="fresh")
     start_subtask: int = arg(0, "start every evaluation episode mid-task, where its test demo's true sub-task K >= 1 "
                                 f"begins, the free hands moved by the {MID_TASK_HANDS} region's offset (hypotheses.md, "
@@ -208,6 +210,10 @@ class TrainConfig:
             raise ValueError(f"--eval-placements: expected each region once, got {self.eval_placements!r}")
         if self.start_subtask:
             self._check_mid_task()
+        if self.learned_starts == "validation" and (self.goal_source == "demo" or set(names) != {TRAIN}):
+            raise ValueError(f"--learned-starts validation: expected a learned goal source (its selection rollouts "
+                             f"are demo goals' validation) in the training region, where the validation demos lie, "
+                             f"got --goal-source {self.goal_source} --eval-placements {self.eval_placements}")
         if Path(self.test_dataset).resolve() == Path(self.dataset).resolve():
             raise ValueError(f"--test-dataset: expected demos apart from the training set, got --dataset's own "
                              f"{self.dataset!r}")

@@ -130,6 +130,10 @@ def prepare_evaluation(config: TrainConfig, stages: Stages) -> Evaluation:
     """The test set of the evaluation in ``config``'s one region (when it runs on one) and its folder,
     both of the configuration it is evaluated as (:attr:`TrainConfig.evaluated_as`)."""
     config = config.evaluated_as
+    if config.learned_starts == "validation" and config.eval_episodes > len(stages.valid):
+        # episode i starts from validation demo i % n: more episodes would count some states twice
+        raise ValueError(f"--eval-episodes: expected at most {len(stages.valid)} with --learned-starts validation "
+                         f"(one episode per validation demo of {stages.path}), got {config.eval_episodes}")
     test = None
     if config.uses_test_set and config.eval_episodes:
         test_path = ensure_test_dataset(config, stages.segmentation)

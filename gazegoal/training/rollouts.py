@@ -58,7 +58,8 @@ def eval_env_kwargs(config: TrainConfig, train: list[str], valid: list[str]) -> 
     """``gym.make`` keywords of the evaluation env in the configuration's region: goals of held-out
     demos (the region's test set when the validation demos chose the checkpoint or lie in another
     region, :attr:`TrainConfig.uses_test_set`), or a predictor fitted on the training demos, from
-    fresh placements drawn in the region or from the region's test-set states (``--learned-starts``).
+    fresh placements drawn in the region, from the region's test-set states or from the validation
+    demos' (``--learned-starts``).
     A sub-goal not reached within its demo segment's length plus ``goal_slack`` steps is passed over
     (the fixed scheme moves on every H steps)."""
     mid = {"start_subtask": config.start_subtask} if config.start_subtask else {}
@@ -68,6 +69,8 @@ def eval_env_kwargs(config: TrainConfig, train: list[str], valid: list[str]) -> 
         return rollout_kwargs(config, dataset=config.dataset, demos=valid, **mid)
     if config.uses_test_set:
         return rollout_kwargs(config, dataset=config.dataset, demos=train, starts=config.eval_test_dataset, **mid)
+    if config.learned_starts == "validation":
+        return rollout_kwargs(config, dataset=config.dataset, demos=train, starts=config.dataset, start_demos=valid)
     return rollout_kwargs(config, dataset=config.dataset, demos=train, placements=config.eval_region)
 
 

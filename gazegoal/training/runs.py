@@ -94,11 +94,13 @@ def run_folder(config: TrainConfig, data: str, segmentation: dict) -> Path:
 def evaluation_folder(config: TrainConfig, run: Path, test: str | None = None) -> Path:
     """The folder of ``config``'s evaluation (in its one region) of the policy in ``run``; ``test``:
     the fingerprint of the test set the evaluation runs on, if it runs on one. A region other than
-    the training one is named in the folder too, so that a reader sees where it evaluated. A
+    the training one is named in the folder too, so that a reader sees where it evaluated, and so
+    are the validation demos' starts (``--learned-starts validation``). A
     configuration evaluated as another (:attr:`TrainConfig.evaluated_as`) has that one's folder."""
     config = config.evaluated_as
     params = evaluation_params(config) | ({"test": test} if test else {})
     where = "" if config.eval_region == TRAIN else f"{config.eval_region}-"
+    where += "validation-" if config.learned_starts == "validation" else ""
     mid = f"subtask{config.start_subtask}-" if config.start_subtask else ""
     return run / f"eval-{config.goal_source}-{where}{mid}{digest(params)}"
 
