@@ -681,13 +681,14 @@ def test_learned_goals_start_from_the_validation_demos_states_to_choose_between_
     assert evaluation_folder(config, Path("run")).name.startswith("eval-learned-validation-")
     kwargs = eval_env_kwargs(config, ["demo_0"], ["demo_1"])
     assert kwargs["starts"] == str(data) and kwargs["start_demos"] == ["demo_1"] and kwargs["demos"] == ["demo_0"]
-    env = gym.make(env_id("OpenCap"), **kwargs)
     with h5py.File(data) as f:
-        for seed in range(2):
-            _, info = env.reset(seed=seed)
-            assert info["demo"] == "demo_1", "the validation demo alone, never a training one"
-            assert np.array_equal(env.unwrapped.task.get_state(), f["data/demo_1/states"][0])
-    env.close()
+        for valid, expected in ((["demo_1"], ["demo_1", "demo_1"]), (["demo_0", "demo_1"], ["demo_0", "demo_1"])):
+            env = gym.make(env_id("OpenCap"), **eval_env_kwargs(config, ["demo_0"], valid))
+            for seed, demo in enumerate(expected):  # the validation demos alone, each once in as many resets
+                _, info = env.reset(seed=seed)
+                assert info["demo"] == demo and np.array_equal(env.unwrapped.task.get_state(),
+                                                               f[f"data/{demo}/states"][0])
+            env.close()
     for wrong in ({"goal_source": "demo"}, {"eval_placements": "train,y-4cm"}):
         with pytest.raises(ValueError, match="--learned-starts validation: expected a learned goal source .* in the "
                                              "training region"):

@@ -189,26 +189,33 @@ def test_a_seeds_episodes_from_the_start_and_from_mid_task_are_kept_apart():
 
 def test_g3_compares_gaze_with_the_horizon_chosen_under_each_goal_source(tmp_path):
     """G3's fixed horizon is chosen on the selection rollouts for demo goals and on the validation
-    demos' rollouts with learned goals (a run row's own score, which a later evaluation's row keeps);
-    G3 pairs gaze with that horizon in each region, and waits while a horizon has not run."""
+    demos' rollouts with learned goals (a run row's own score, kept by a later evaluation of the same
+    run and dropped for another), once every horizon has all its seeds; G3 pairs gaze with it."""
+    from fractions import Fraction
+
     from gazegoal.study.generalization_page import fixed_choice
-    from gazegoal.study.study import FIXED, best_fixed, load_runs, write_run_row
+    from gazegoal.study.study import FIXED, best_fixed, load_runs, write_validation_score
 
-    def run(horizon: str, seed: int, select: str, **valid) -> dict:
-        return {"task": "OpenCap", "setting": horizon, "goal_source": "learned", "seed": seed, "run": "r",
-                "select_success": select, "select_progress": "1", **valid}
+    def run(horizon: str, seed: int, select: str, **more) -> dict:
+        return {"task": "OpenCap", "setting": horizon, "goal_source": "learned", "seed": seed, "run": f"r{seed}",
+                "select_success": select, "select_progress": "1", **more}
 
-    for horizon, select, valid in zip(FIXED, ("0.9", "0.5", "0.6"), ("0.2", "0.4", "0.7")):
-        for seed in range(2):
-            write_run_row(tmp_path, run(horizon, seed, select, valid_success=valid, valid_progress="1"))
-    write_run(tmp_path, [], run(FIXED[2], 0, "0.6"))  # its test-set evaluation, after the validation
-    runs = load_runs(tmp_path)
-    assert [r["valid_success"] for r in runs if r["setting"] == FIXED[2]] == ["0.7", "0.7"], "kept"
-    assert best_fixed(runs, "OpenCap") == FIXED[0], "demo goals: the selection's choice"
-    assert best_fixed(runs, "OpenCap", "learned") == FIXED[2], "learned goals: their own validation's"
-    fixed, how = fixed_choice(runs, "OpenCap", "learned")
-    assert fixed == FIXED[2] and "on 2 of 5 training seeds (the choice can still change)" in how
-    assert fixed_choice([r for r in runs if r["setting"] != FIXED[1]], "OpenCap", "learned")[0] is None
+    for horizon, select, valid in zip(FIXED, ("0.9", "0.5", "0.6"), (Fraction(1, 5), Fraction(2, 5), Fraction(7, 10))):
+        for seed in range(5):
+            write_validation_score(tmp_path, run(horizon, seed, select), valid, Fraction(1))
+    write_run(tmp_path, [], run(FIXED[2], 0, "0.6", evaluated_on="cpu B"))  # its test-set evaluation, after
+    write_validation_score(tmp_path, run(FIXED[2], 0, "0.6", evaluated_on="cpu C"), Fraction(7, 10), Fraction(1))
+    write_run(tmp_path, [], run(FIXED[2], 1, "0.6", run="trained again"))  # another policy under the same seed
+    rows = {(r["setting"], r["seed"]): r for r in load_runs(tmp_path)}
+    assert rows[FIXED[2], "0"]["evaluated_on"] == "cpu B" and rows[FIXED[2], "0"]["valid_success"] == "7/10", \
+        "a validation run again keeps the test evaluation's row but for its score"
+    assert rows[FIXED[2], "1"]["valid_success"] == "", "another run folder's score is not kept"
+    assert best_fixed(list(rows.values()), "OpenCap") == FIXED[0], "demo goals: the selection's choice"
+    fixed, how = fixed_choice(list(rows.values()), "OpenCap", "learned")
+    assert fixed is None and "on all 5 training seeds (4 so far)" in how, "chosen once every seed has run"
+    write_validation_score(tmp_path, run(FIXED[2], 1, "0.6", run="trained again"), Fraction(7, 10), Fraction(1))
+    fixed, how = fixed_choice(load_runs(tmp_path), "OpenCap", "learned")
+    assert fixed == FIXED[2] and f"is `{FIXED[2]}`" in how, "learned goals: their own validation's choice"
 
     rows = [{"task": "OpenCap", "setting": setting, "goal_source": "learned", "seed": seed, "episode": i,
              "initial_state": i, "success": success, "region": "y-4cm", "start_subtask": 0}

@@ -18,6 +18,7 @@ import csv
 import json
 import shutil
 from dataclasses import replace
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +39,8 @@ from gazegoal.training.rollouts import eval_env_kwargs
 from gazegoal.training.runs import cpu_kind, evaluation_folder, run_folder
 
 from .plots import result_bars
-from .study import COPIED, PERTURBATIONS, SEGMENTER_VARIANTS, SETTINGS, key, setting_summary, write_run, write_run_row
+from .study import (COPIED, PERTURBATIONS, SEGMENTER_VARIANTS, SETTINGS, key, setting_summary, write_run,
+                    write_validation_score)
 
 Grid = list[tuple[str, TrainConfig]]  # every run of a comparison: its setting and its configuration
 
@@ -148,8 +150,9 @@ def export_episodes(results: Path, setting: str, config: TrainConfig, metrics: d
            "trained_on": cpu_kind(json.loads((run_dir / "machine.json").read_text())),
            "evaluated_on": cpu_kind(metrics["machine"]) if "machine" in metrics else ""}
     if config.learned_starts == "validation":
-        return write_run_row(results, run | {"valid_success": metrics["success_rate"],
-                                             "valid_progress": metrics["mean_subtasks_done"]})
+        n = metrics["episodes"]  # exact fractions of the episodes, for the tie rule
+        return write_validation_score(results, run, Fraction(round(metrics["success_rate"] * n), n),
+                                      Fraction(round(metrics["mean_subtasks_done"] * n), n))
     path = evaluation_folder(config, run_dir, metrics.get("test")) / "episodes.csv"
     with open(path, newline="") as fh:
         episodes = list(csv.DictReader(fh))

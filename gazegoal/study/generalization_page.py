@@ -66,17 +66,16 @@ def write_generalization_page(folder: Path) -> str:
 
 
 def fixed_choice(runs: list[dict], task: str, source: str) -> tuple[str | None, str]:
-    """G3's fixed horizon on ``task`` under ``source`` (None until every horizon has run) and the
-    page's sentence on how it was chosen."""
-    fixed = best_fixed(runs, task, source)
+    """G3's fixed horizon on ``task`` under ``source`` (None until every horizon has been validated
+    on the design's training seeds) and the page's sentence on how it was chosen."""
     on = ("the kept epochs' selection rollouts (the validation demos with their own goals)" if source == "demo" else
           f"rollouts from the validation demos' states with {source} goals (`--learned-starts validation`)")
-    if fixed is None:
-        return None, f"G3 waits for the validation of every fixed horizon ({', '.join(FIXED)}), scored on {on}."
     seeds = fixed_seeds(runs, task, source)
-    interim = (f" on {seeds} of {SEEDS[task]} training seeds (the choice can still change)" if seeds < SEEDS[task]
-               else "")
-    return fixed, f"G3's fixed horizon is `{fixed}`, the best of {', '.join(FIXED)} on {on}{interim}."
+    if seeds < SEEDS[task]:  # chosen once, on every seed (hypotheses.md, fixed 2026-12-24)
+        return None, (f"G3 waits for the validation of every fixed horizon ({', '.join(FIXED)}) on all "
+                      f"{SEEDS[task]} training seeds ({seeds} so far), scored on {on}.")
+    fixed = best_fixed(runs, task, source)
+    return fixed, f"G3's fixed horizon is `{fixed}`, the best of {', '.join(FIXED)} on {on}."
 
 
 def source_section(rows: list[dict], task: str, source: str, used: list[str], folder: Path,

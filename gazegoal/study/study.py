@@ -195,15 +195,34 @@ def write_run(results: Path, episodes: list[dict], run: dict, region: str = TRAI
 
 def write_run_row(results: Path, run: dict) -> Path:
     """``run``'s row in ``<task>/runs.csv``, in place of an earlier row of the same setting, goal
-    source and seed, whose :data:`VALIDATION_FIELDS` it keeps unless it has its own. Returns the file."""
+    source and seed; an earlier row of the same run folder gives it its :data:`VALIDATION_FIELDS`
+    where ``run`` has none. Returns the file."""
     index = Path(results) / run["task"] / "runs.csv"
-    same = lambda row: all(str(row[k]) == str(run[k]) for k in ("setting", "goal_source", "seed"))  # noqa: E731
     rows = _read(index) if index.exists() else []
-    kept = {k: row.get(k, "") for row in rows if same(row) for k in VALIDATION_FIELDS}
+    earlier = _same_run(rows, run)
+    kept = {k: earlier.get(k, "") for k in VALIDATION_FIELDS} if earlier.get("run") == str(run["run"]) else {}
+    others = [row for row in rows if row is not earlier]
     order = lambda row: (str(row["setting"]), str(row["goal_source"]), int(row["seed"]))  # noqa: E731  (stable diffs)
     index.parent.mkdir(parents=True, exist_ok=True)
-    write_csv(index, sorted([row for row in rows if not same(row)] + [kept | run], key=order), RUN_FIELDS)
+    write_csv(index, sorted(others + [kept | run], key=order), RUN_FIELDS)
     return index
+
+
+def write_validation_score(results: Path, run: dict, success: Fraction, progress: Fraction) -> Path:
+    """A run's validation score with its learned goal source (:data:`VALIDATION_FIELDS`, exact
+    fractions) set in its row of ``<task>/runs.csv``: the earlier row of the same run folder keeps
+    the rest (its test evaluation's machine), or ``run`` is the row. Returns the file."""
+    index = Path(results) / run["task"] / "runs.csv"
+    earlier = _same_run(_read(index), run) if index.exists() else {}
+    row = earlier if earlier.get("run") == str(run["run"]) else run
+    return write_run_row(results, row | {"valid_success": str(success), "valid_progress": str(progress)})
+
+
+def _same_run(rows: list[dict], run: dict) -> dict:
+    """The row of ``rows`` with ``run``'s setting, goal source and seed, or {} (one at most: each
+    write replaces it)."""
+    return next((row for row in rows if all(str(row[k]) == str(run[k]) for k in ("setting", "goal_source", "seed"))),
+                {})
 
 
 def _read(path: Path) -> list[dict]:

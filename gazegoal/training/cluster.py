@@ -91,7 +91,8 @@ def evaluate_all(config: TrainConfig, act: Actor, env_kwargs: dict, address: str
     local evaluation, which do not depend on the workers that run them."""
     ray = connect(address)
     remote = ray.remote(_evaluate_range)
-    env_kwargs = {**env_kwargs, "dataset": str(Path(env_kwargs["dataset"]).resolve())}
+    # a worker's working directory is not the driver's
+    env_kwargs = {**env_kwargs, **{k: str(Path(v).resolve()) for k, v in env_kwargs.items() if k in ("dataset", "starts")}}
     shared = ray.put(act)
     starts = range(0, config.eval_episodes, EPISODES_PER_TASK)
     futures = [remote.options(num_cpus=1).remote(

@@ -142,7 +142,7 @@ class TrainConfig:
     learned_starts: str = arg("fresh", "where episodes of the learned sources start: fresh (placements drawn in the "
                                        "region from the episode seeds) | test-set (the region's test-set initial "
                                        "states, those demo goals start from: the generalisation study's pairing) | "
-                                       "validation (one episode from each validation demo's initial state, in order: "
+                                       "validation (the validation demos' initial states, each once in as many episodes: "
                                        "choosing between policies with learned goals, never a test)",
                               role=Role.EVALUATION, added="fresh")
     start_subtask: int = arg(0, "start every evaluation episode mid-task, where its test demo's true sub-task K >= 1 "
@@ -245,7 +245,8 @@ class TrainConfig:
         """A mid-task start needs a demo to start from and a sub-task of the task's to start at."""
         if self.goal_source != "demo" and self.learned_starts != "test-set":
             raise ValueError(f"--start-subtask {self.start_subtask}: expected episodes that start from test demos "
-                             f"(--goal-source demo, or --learned-starts test-set), got fresh placements")
+                             f"(--goal-source demo, or --learned-starts test-set), got --learned-starts "
+                             f"{self.learned_starts}")
         count = len(task_class(self.task).subtasks)
         if self.start_subtask >= count:
             raise ValueError(f"--start-subtask: expected 1 to {count - 1} ({self.task} has {count} sub-tasks), "

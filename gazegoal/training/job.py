@@ -131,7 +131,8 @@ def prepare_evaluation(config: TrainConfig, stages: Stages) -> Evaluation:
     both of the configuration it is evaluated as (:attr:`TrainConfig.evaluated_as`)."""
     config = config.evaluated_as
     if config.learned_starts == "validation" and config.eval_episodes > len(stages.valid):
-        # episode i starts from validation demo i % n: more episodes would count some states twice
+        # an episode starts from validation demo (reset seed mod n), the seeds consecutive: n episodes
+        # start from each once, more would count some twice
         raise ValueError(f"--eval-episodes: expected at most {len(stages.valid)} with --learned-starts validation "
                          f"(one episode per validation demo of {stages.path}), got {config.eval_episodes}")
     test = None

@@ -4,8 +4,9 @@
 ``machine.json``; the hash covers the configuration fields that shape training, a fingerprint of
 the demos and their split, and (for gaze goals) the segmenter's parameters. Each evaluation of the
 policy gets ``eval-<goal source>-<hash>/`` inside (``eval-<goal source>-<region>-<hash>/`` in a
-placement region other than the training one, ``...-subtask<K>-<hash>/`` from mid-task starts), its hash over the fields that change the rollouts
-only, so evaluating a policy another way does not train it again.
+placement region other than the training one, ``...-subtask<K>-<hash>/`` from mid-task starts,
+``eval-<goal source>-validation-<hash>/`` from the validation demos' states), its hash over the
+fields that change the rollouts only, so evaluating a policy another way does not train it again.
 """
 
 from __future__ import annotations
