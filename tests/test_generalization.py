@@ -77,15 +77,17 @@ def test_the_expert_rule_reads_each_region_against_the_training_region():
 
 def test_the_relative_input_is_chosen_on_selection_and_compared_in_g4():
     """The relative input is chosen where its selection successes, summed exactly over the seeds both
-    inputs have, beat the absolute one's (a tie keeps gaze); G4 pairs it with gaze in each region."""
-    def runs(relative: list[str]) -> list[dict]:
-        return [{"task": "OpenCap", "setting": setting, "goal_source": "demo", "seed": seed, "select_success": score,
+    inputs have, beat the absolute one's (a tie keeps gaze), and only once it has all the design's
+    seeds; G4 pairs it with gaze in each region."""
+    def runs(relative: list[str], task: str = "MoveFlask") -> list[dict]:
+        return [{"task": task, "setting": setting, "goal_source": "demo", "seed": seed, "select_success": score,
                  "select_progress": "1"} for setting, scores in (("gaze", ["0.7", "0.8", "0.9"]), (RELATIVE, relative))
                 for seed, score in enumerate(scores)]
 
-    assert chosen_gaze(runs(["0.8", "0.8", "0.9"]), "OpenCap") == RELATIVE
-    assert chosen_gaze(runs(["0.9", "0.7", "0.8"]), "OpenCap") == "gaze", "a tie keeps the absolute input"
-    assert chosen_gaze(runs(["1.0"]), "OpenCap") == RELATIVE, "over the seeds both have: 1.0 against 0.7"
+    assert chosen_gaze(runs(["0.8", "0.8", "0.9"]), "MoveFlask") == RELATIVE
+    assert chosen_gaze(runs(["0.9", "0.7", "0.8"]), "MoveFlask") == "gaze", "a tie keeps the absolute input"
+    assert chosen_gaze(runs(["1.0", "1.0"]), "MoveFlask") == "gaze", "2 of MoveFlask's 3 seeds: the choice waits"
+    assert chosen_gaze(runs(["0.8", "0.8", "0.9"], "OpenCap"), "OpenCap") == "gaze", "3 of OpenCap's 5 seeds"
     assert chosen_gaze(runs([]), "MoveFlask") == "gaze"
 
     rows = [{"task": "OpenCap", "setting": setting, "goal_source": "demo", "seed": seed, "episode": i,
@@ -106,6 +108,7 @@ def test_report_writes_the_generalisation_page_beside_the_study(tmp_path):
     assert f"{generalization / 'README.md'}: " in result.stdout
     page = (generalization / "README.md").read_text()
     assert "evaluated but not used (the rule says no, or has not decided): arms-6cm" in page
+    assert "G1-G3 take `gaze`" in page and "the choice waits for `gaze relative` on all 5 training seeds (0 so far)" in page
     (g1,) = [line for line in page.splitlines() if line.startswith("| G1") and "| y-4cm |" in line]
     assert "(interim: 3 of 5 seeds)" in g1
     assert not [line for line in page.splitlines() if line.startswith("| G") and "arms-6cm" in line]

@@ -44,12 +44,20 @@ HYPOTHESES = {"G1": "gaze - none outside", "G2": "(gaze - none) outside - (gaze 
 OUTSIDE = ("G1", "G2", "G3", "G4")  # the hypotheses tested in each outside region, a family each
 
 
+def relative_seeds(runs: list[dict], task: str) -> int:
+    """The training seeds ``task``'s relative-input gaze has a selection score for (``runs.csv``)."""
+    return len(selection_scores(runs, task, (RELATIVE,)).get(RELATIVE, {}))
+
+
 def chosen_gaze(runs: list[dict], task: str) -> str:
-    """The gaze setting of G1-G3 on ``task`` (docs/hypotheses.md, fixed 2026-12-23): :data:`RELATIVE`
-    where the kept epochs' selection successes (``runs.csv``), summed exactly over the training seeds
-    both inputs have, exceed the absolute input's; "gaze" on a tie or without relative runs."""
+    """The gaze setting of G1-G3 on ``task`` (docs/hypotheses.md, fixed 2026-12-23 and 2026-12-25):
+    :data:`RELATIVE` where the kept epochs' selection successes (``runs.csv``), summed exactly over
+    the training seeds both inputs have, exceed the absolute input's; "gaze" on a tie, and until the
+    relative input has all the design's :data:`SEEDS`, so that the choice is made once."""
+    if relative_seeds(runs, task) < SEEDS[task]:
+        return "gaze"
     scores = selection_scores(runs, task, ("gaze", RELATIVE))
-    seeds = scores.get("gaze", {}).keys() & scores.get(RELATIVE, {}).keys()
+    seeds = scores.get("gaze", {}).keys() & scores[RELATIVE].keys()
     if seeds and sum(scores[RELATIVE][s][0] for s in seeds) > sum(scores["gaze"][s][0] for s in seeds):
         return RELATIVE
     return "gaze"

@@ -21,8 +21,8 @@ from gazegoal.envs.tasks import TASKS
 from gazegoal.training.success import wilson
 
 from .expert import read_expert
-from .generalization import (HYPOTHESES, SEEDS, chosen_gaze, comparisons, drop, mid_task, pooled,
-                             success_by_region, usable_regions)
+from .generalization import (HYPOTHESES, RELATIVE, SEEDS, chosen_gaze, comparisons, drop, mid_task, pooled,
+                             relative_seeds, success_by_region, usable_regions)
 from .intervals import LEVEL
 from .plots import success_by_distance
 from .study import FIXED, SOURCES, best_fixed, fixed_seeds, load_episode_rows, load_runs, successes
@@ -52,17 +52,26 @@ def write_generalization_page(folder: Path) -> str:
                   (f"; evaluated but not used (the rule says no, or has not decided): {', '.join(left)}" if left
                    else "") + ".", ""]
         for source in [s for s in SOURCES if (task, s) in ran_from_start | ran_mid_task]:
-            gaze = chosen_gaze(runs, task)
+            gaze = input_choice(runs, task)
             if (task, source) in ran_from_start:
                 section, n = source_section(rows, task, source, used, folder, gaze, fixed_choice(runs, task, source))
                 lines += section
                 compared += n
             if (task, source) in ran_mid_task:
-                section, n = mid_task_section(mid, task, source, gaze)
+                section, n = mid_task_section(mid, task, source, gaze[0])
                 lines += section
                 compared += n
     write_atomic(folder / "README.md", lambda tmp: tmp.write_text("\n".join(lines)))
     return f"{folder / 'README.md'}: {len(every)} episodes, {compared} paired comparisons"
+
+
+def input_choice(runs: list[dict], task: str) -> tuple[str, str]:
+    """G1-G3's gaze setting on ``task`` (:func:`chosen_gaze`) and the page's sentence on how it was chosen."""
+    gaze, seeds = chosen_gaze(runs, task), relative_seeds(runs, task)
+    waits = (f"; the choice waits for `{RELATIVE}` on all {SEEDS[task]} training seeds ({seeds} so far)"
+             if seeds < SEEDS[task] else "")
+    return gaze, (f"G1-G3 take `{gaze}`: the goal input chosen on the selection rollouts in the training region "
+                  f"(hypotheses.md, fixed 2026-12-23 and 2026-12-25){waits}.")
 
 
 def fixed_choice(runs: list[dict], task: str, source: str) -> tuple[str | None, str]:
@@ -79,9 +88,10 @@ def fixed_choice(runs: list[dict], task: str, source: str) -> tuple[str | None, 
 
 
 def source_section(rows: list[dict], task: str, source: str, used: list[str], folder: Path,
-                   gaze: str = "gaze", fixed: tuple[str | None, str] = (None, "")) -> tuple[list[str], int]:
+                   gaze: tuple[str, str] = ("gaze", ""), fixed: tuple[str | None, str] = (None, "")
+                   ) -> tuple[list[str], int]:
     """One task and goal source's section (its figure written into ``folder``): success by region,
-    each setting's drop, G1 and G2 (``gaze``: the input chosen), G3 (against ``fixed``: the horizon
+    each setting's drop, G1 and G2 (``gaze``: the input chosen, and how), G3 (against ``fixed``: the horizon
     chosen, and how) and G4 in the ``used`` outside regions; and how many comparisons it shows."""
     settings = list(dict.fromkeys(r["setting"] for r in rows if (r["task"], r["goal_source"]) == (task, source)))
     by_setting = {s: success_by_region(rows, task, source, s) for s in settings}
@@ -106,9 +116,8 @@ def source_section(rows: list[dict], task: str, source: str, used: list[str], fo
         drops = [drop(rows, task, source, setting, name) for name in outside]
         lines.append(f"| {setting} | " + " | ".join(f"{d.mean:+.3f} ({d.low:+.3f} to {d.high:+.3f})" if d else ""
                                                    for d in drops) + " |")
-    tested = comparisons(rows, task, source, used, gaze, fixed[0])
-    lines += ["", f"G1-G3 take `{gaze}`: the goal input chosen on the selection rollouts in the training region "
-              f"(hypotheses.md, fixed 2026-12-23). {fixed[1]}".rstrip()]
+    tested = comparisons(rows, task, source, used, gaze[0], fixed[0])
+    lines += ["", f"{gaze[1]} {fixed[1]}".strip()]
     lines += ["", "| hypothesis | region | seeds | mean | interval | p above / below 0 | Holm-adjusted | verdict | "
               "after Holm |", "|---|---|---|---|---|---|---|---|---|"]
     lines += [comparison_row(c, task) for c in tested]
