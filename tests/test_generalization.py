@@ -108,7 +108,8 @@ def test_report_writes_the_generalisation_page_beside_the_study(tmp_path):
     assert f"{generalization / 'README.md'}: " in result.stdout
     page = (generalization / "README.md").read_text()
     assert "evaluated but not used (the rule says no, or has not decided): arms-6cm" in page
-    assert "G1-G3 take `gaze`" in page and "the choice waits for `gaze relative` on all 5 training seeds (0 so far)" in page
+    assert "G1-G3 take `gaze`" in page
+    assert "the choice waits for `gaze relative` on all 5 training seeds (0 so far)" in page
     (g1,) = [line for line in page.splitlines() if line.startswith("| G1") and "| y-4cm |" in line]
     assert "(interim: 3 of 5 seeds)" in g1
     assert not [line for line in page.splitlines() if line.startswith("| G") and "arms-6cm" in line]
