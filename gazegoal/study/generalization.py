@@ -54,9 +54,9 @@ def chosen_gaze(runs: list[dict], task: str) -> str:
     :data:`RELATIVE` where the kept epochs' selection successes (``runs.csv``), summed exactly over
     the training seeds both inputs have, exceed the absolute input's; "gaze" on a tie, and until the
     relative input has all the design's :data:`SEEDS`, so that the choice is made once."""
-    if relative_seeds(runs, task) < SEEDS[task]:
-        return "gaze"
     scores = selection_scores(runs, task, ("gaze", RELATIVE))
+    if len(scores.get(RELATIVE, {})) < SEEDS[task]:
+        return "gaze"
     seeds = scores.get("gaze", {}).keys() & scores[RELATIVE].keys()
     if seeds and sum(scores[RELATIVE][s][0] for s in seeds) > sum(scores["gaze"][s][0] for s in seeds):
         return RELATIVE

@@ -51,8 +51,8 @@ def write_generalization_page(folder: Path) -> str:
         lines += [f"## {task}", "", f"Outside regions the expert rule admits: {', '.join(used) or 'none yet'}" +
                   (f"; evaluated but not used (the rule says no, or has not decided): {', '.join(left)}" if left
                    else "") + ".", ""]
+        gaze = input_choice(runs, task)
         for source in [s for s in SOURCES if (task, s) in ran_from_start | ran_mid_task]:
-            gaze = input_choice(runs, task)
             if (task, source) in ran_from_start:
                 section, n = source_section(rows, task, source, used, folder, gaze, fixed_choice(runs, task, source))
                 lines += section
