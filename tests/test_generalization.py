@@ -220,6 +220,10 @@ def test_g3_compares_gaze_with_the_horizon_chosen_under_each_goal_source(tmp_pat
     write_validation_score(tmp_path, run(FIXED[2], 1, "0.6", run="trained again"), Fraction(7, 10), Fraction(1))
     fixed, how = fixed_choice(load_runs(tmp_path), "OpenCap", "learned")
     assert fixed == FIXED[2] and f"is `{FIXED[2]}`" in how, "learned goals: their own validation's choice"
+    assert "scored the same" not in how, "no tie, none named"
+    tied = [r | {"select_success": "1.0"} if r["setting"] != FIXED[1] else r for r in load_runs(tmp_path)]
+    fixed, how = fixed_choice(tied, "OpenCap", "demo")
+    assert fixed == FIXED[0] and f"`{FIXED[2]}` scored the same there" in how, "a tie is named with the rule that broke it"
 
     rows = [{"task": "OpenCap", "setting": setting, "goal_source": "learned", "seed": seed, "episode": i,
              "initial_state": i, "success": success, "region": "y-4cm", "start_subtask": 0}

@@ -25,7 +25,7 @@ from .generalization import (HYPOTHESES, RELATIVE, SEEDS, chosen_gaze, compariso
                              relative_seeds, success_by_region, usable_regions)
 from .intervals import LEVEL
 from .plots import success_by_distance
-from .study import FIXED, SOURCES, best_fixed, fixed_seeds, load_episode_rows, load_runs, successes
+from .study import FIXED, SOURCES, best_fixed, fixed_seeds, load_episode_rows, load_runs, successes, tied_with_best
 
 EXPERT = "expert/episodes.csv"  # the expert's episodes, in the study's folder
 
@@ -83,8 +83,10 @@ def fixed_choice(runs: list[dict], task: str, source: str) -> tuple[str | None, 
     if seeds < SEEDS[task]:  # chosen once, on every seed (hypotheses.md, fixed 2026-12-24)
         return None, (f"G3 waits for the validation of every fixed horizon ({', '.join(FIXED)}) on all "
                       f"{SEEDS[task]} training seeds ({seeds} so far), scored on {on}.")
-    fixed = best_fixed(runs, task, source)
-    return fixed, f"G3's fixed horizon is `{fixed}`, the best of {', '.join(FIXED)} on {on}."
+    fixed, tied = best_fixed(runs, task, source), tied_with_best(runs, task, source)
+    tie = (f"; {' and '.join(f'`{t}`' for t in tied)} scored the same there, and the tie rule takes the shorter horizon"
+           if tied else "")
+    return fixed, f"G3's fixed horizon is `{fixed}`, the best of {', '.join(FIXED)} on {on}{tie}."
 
 
 def source_section(rows: list[dict], task: str, source: str, used: list[str], folder: Path,

@@ -372,10 +372,10 @@ def best_fixed(runs: list[dict], task: str, goal_source: str = "demo") -> str | 
     return ranking[0][0] if ranking else None
 
 
-def tied_with_best(runs: list[dict], task: str) -> list[str]:
-    """The fixed horizons whose selection scores equal the best's exactly (the tie rule chose
-    between them)."""
-    ranking = fixed_ranking(runs, task)
+def tied_with_best(runs: list[dict], task: str, goal_source: str = "demo") -> list[str]:
+    """The fixed horizons whose validation scores under ``goal_source`` equal the best's exactly (the
+    tie rule chose between them)."""
+    ranking = fixed_ranking(runs, task, goal_source)
     return [setting for setting, score in ranking[1:] if score == ranking[0][1]]
 
 
