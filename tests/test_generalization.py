@@ -194,7 +194,8 @@ def test_a_seeds_episodes_from_the_start_and_from_mid_task_are_kept_apart():
 def test_g3_compares_gaze_with_the_horizon_chosen_under_each_goal_source(tmp_path):
     """G3's fixed horizon is chosen on the selection rollouts for demo goals and on the validation
     demos' rollouts with learned goals (a run row's own score, kept by a later evaluation of the same
-    run and dropped for another), once every horizon has all its seeds; G3 pairs gaze with it."""
+    run and dropped for another), once every horizon has all its seeds, and the page names a tie the
+    rule broke; G3 pairs gaze with it."""
     from fractions import Fraction
 
     from gazegoal.study.generalization_page import fixed_choice
