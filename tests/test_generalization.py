@@ -102,7 +102,7 @@ def test_report_writes_the_generalisation_page_beside_the_study(tmp_path):
     simulated(study, seeds=1, episodes=5)  # the first study's folder, which report.py is pointed at
     simulated(generalization, seeds=3)
     expert_table(generalization)
-    report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(study), "--readme", ""]
+    report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(study), "--headline", ""]
     result = subprocess.run(report, capture_output=True, text=True, check=False)
     assert result.returncode == 0, result.stderr[-2000:]
     assert f"{generalization / 'README.md'}: " in result.stdout

@@ -129,7 +129,7 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
             simulated_run(tmp_path, setting, seed, rate, rng, source="learned-windows")
     readme = tmp_path / "project.md"
     readme.write_text(f"# A project\n\n{HEADLINE[0]}\nan old table\n{HEADLINE[1]}\n\nThe rest.\n")
-    report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(tmp_path), "--readme", str(readme)]
+    report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(tmp_path), "--headline", str(readme)]
     result = subprocess.run(report, capture_output=True, text=True, check=False)
     assert result.returncode == 0, result.stderr[-2000:]
     project = readme.read_text()
@@ -137,7 +137,7 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
     (row,) = [line for line in project.splitlines() if line.startswith("| OpenCap | demo |")]
     h2 = seed_interval(paired(load_episode_rows(tmp_path), "OpenCap", "demo", "gaze", "none"))
     assert row.split(" | ")[3] == f"{h2.mean:+.2f} ({h2.low:+.2f} to {h2.high:+.2f}) **supported**", \
-        "README's short table: gaze - none with its interval and the verdict after Holm"
+        "the headline's short table: gaze - none with its interval and the verdict after Holm"
     assert "| H1: gaze - best fixed | H2: gaze - none | H3: gaze - oracle |" in project
     page = (tmp_path / "README.md").read_text()
     assert "| gaze | " in page and "| fixed H=10 | " in page
@@ -169,7 +169,7 @@ def test_report_regenerates_the_page_from_the_files(tmp_path):
 
     readme.write_text("# A project without the headline's lines\n")
     result = subprocess.run(report, capture_output=True, text=True, check=False)
-    assert result.returncode == 2 and f"--readme {readme}: expected one line" in result.stderr
+    assert result.returncode == 2 and f"--headline {readme}: expected one line" in result.stderr
     assert readme.read_text() == "# A project without the headline's lines\n"
 
     (tmp_path / "OpenCap" / "broken.csv").write_text("task,setting\nOpenCap,gaze\n")
@@ -187,7 +187,7 @@ def test_runs_trained_again_on_another_machine_are_shown_beside_their_first_eval
     rerun = [r | {"success": not r["success"] if r["episode"] < 3 else r["success"], "steps": 101} for r in first]
     write_run(again, rerun, {"task": "OpenCap", "setting": "oracle", "goal_source": "demo", "seed": 1,
                              "run": "run-oracle-1", "kept_epoch": 59, "trained_on": "AMD EPYC (AVX512)"})
-    report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(results), "--readme", "",
+    report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(results), "--headline", "",
               "--reruns", str(again)]
     result = subprocess.run(report, capture_output=True, text=True, check=False)
     assert result.returncode == 0, result.stderr[-2000:]
@@ -208,15 +208,15 @@ def test_a_side_studys_page_leaves_the_studys_headline_and_reruns_alone(tmp_path
     side, again = tmp_path / "results-recollected", tmp_path / "reproduction"
     simulated_run(side, "oracle", 0, 0.5, np.random.default_rng(4))
     again.mkdir()
-    readme = tmp_path / "README.md"
-    readme.write_text(f"# A project\n\n{HEADLINE[0]}\nthe study's table\n{HEADLINE[1]}\n")
+    findings = tmp_path / "findings.md"
+    findings.write_text(f"# Findings\n\n{HEADLINE[0]}\nthe study's table\n{HEADLINE[1]}\n")
     report = [sys.executable, str(ROOT / "train" / "report.py"), "--results", str(side)]
     result = subprocess.run(report, capture_output=True, text=True, check=False, cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
     page = (side / "README.md").read_text()
     assert page.startswith("# The downstream study's results (side study: results-recollected") and "| oracle | " in page
     assert "## The grid" not in page, "the grid is the study's plan, not a side study's"
-    assert "the study's table" in readme.read_text(), "README.md's headline is the study's (docs/results) alone"
+    assert "the study's table" in findings.read_text(), "findings.md's headline is the study's (docs/results) alone"
     assert not (again / "README.md").exists(), "a side study's reruns live in reproduction-recollected/"
 
 
@@ -232,8 +232,8 @@ def test_a_side_study_known_to_the_study_gets_the_grid_of_its_plan_and_may_join_
         simulated_run(recollected, "gaze", seed, 0.5, rng, task=task)
         simulated_run(recollected, "none", seed, 0.5, rng, task=task)
     simulated_run(e1, "oracle", 0, 0.9, rng)  # a setting E1 does not plan: shown, not counted
-    readme = tmp_path / "README.md"
-    readme.write_text(f"# A project\n\n{HEADLINE[0]}\nan old table\n{HEADLINE[1]}\n")
+    findings = docs / "findings.md"  # the headline's page beside the study's folder
+    findings.write_text(f"# Findings\n\n{HEADLINE[0]}\nan old table\n{HEADLINE[1]}\n")
     report = [sys.executable, str(ROOT / "train" / "report.py"), "--results"]
     for folder in (e1, recollected, study):
         result = subprocess.run([*report, str(folder)], capture_output=True, text=True, check=False, cwd=tmp_path)
@@ -253,7 +253,7 @@ def test_a_side_study_known_to_the_study_gets_the_grid_of_its_plan_and_may_join_
     assert "[results-wrapcandy-recollected](../results-wrapcandy-recollected/README.md)" in \
         (study / "README.md").read_text(), "the study's page links the side studies beside it"
 
-    project = readme.read_text()
+    project = findings.read_text()
     rows = [line for line in project.splitlines() if line.startswith("| OpenCap") or line.startswith("| WrapCandy")]
     assert [line.split(" | ")[0] for line in rows] == ["| OpenCap", "| WrapCandy", "| WrapCandy ‡"], \
         "the side study's comparison after the study's own of its task, marked"
@@ -261,14 +261,14 @@ def test_a_side_study_known_to_the_study_gets_the_grid_of_its_plan_and_may_join_
         h2 = seed_interval(paired(load_episode_rows(folder), "WrapCandy", "demo", "gaze", "none"))
         assert row.split(" | ")[3].startswith(f"{h2.mean:+.2f} ({h2.low:+.2f} to {h2.high:+.2f})"), \
             "each row quotes its own study's files"
-    assert "‡ WrapCandy's whole study" in project and "(docs/results-wrapcandy-recollected/README.md)" in project
+    assert "‡ WrapCandy's whole study" in project and "(results-wrapcandy-recollected/README.md)" in project
     assert "100demos" not in project, "E1's rows stay on its own page"
 
     (recollected / "WrapCandy" / "gaze-demo-s0.csv").write_text(
         "task,setting,goal_source,seed,episode,initial_state,success,subtasks_done,steps\nWrapCandy,gaze,demo,0,0\n")
     result = subprocess.run([*report, str(study)], capture_output=True, text=True, check=False, cwd=tmp_path)
     assert result.returncode == 2 and "gaze-demo-s0.csv: episode row '0': expected whole numbers" in result.stderr
-    assert "Traceback" not in result.stderr and readme.read_text() == project, "a bad side file changes nothing"
+    assert "Traceback" not in result.stderr and findings.read_text() == project, "a bad side file changes nothing"
 
 
 def test_a_side_studys_plan_names_the_studys_tasks_and_settings():

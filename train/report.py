@@ -1,6 +1,6 @@
 """The downstream study's results page, regenerated from its per-episode files.
 
-    python train/report.py      # docs/results/<task>/*.csv -> docs/results/README.md, its charts, README.md's headline
+    python train/report.py      # docs/results/<task>/*.csv -> docs/results/README.md, its charts, docs/findings.md's headline
                                 # and docs/reproduction/<task>/*.csv -> docs/reproduction/README.md
                                 # and docs/results-generalization/<task>/*.csv -> its README.md and figures
 
@@ -12,7 +12,7 @@ t-interval over the seeds' paired means (``gazegoal.study.intervals``, 97 %, the
 simulation), its verdict, and the verdict once Holm's correction is applied within the family
 (the task's hypotheses with one goal source). A hypothesis whose settings have not both run is
 listed as not run (on a side study's page, only one whose settings its plan holds). The paired comparisons that have run also replace the
-block between the HEADLINE lines of ``--readme`` (the project's README).
+block between the HEADLINE lines of ``--headline`` (the findings page).
 An exploratory goal source (``gazegoal.study.study.EXPLORATORY``) gets its section and differences but
 no verdict, no headline row and no place in the grid.
 A side study (docs/results-<name>) gets its own page and writes no headline; one that
@@ -39,9 +39,9 @@ class ReportConfig:
 
     results: str = arg("docs/results", "folder of the per-episode CSVs (<task>/<setting>-<goal_source>-s<seed>.csv)")
     page: str = arg("", "the page written; default <results>/README.md, its charts beside it")
-    readme: str = arg("auto", "a page whose block between the HEADLINE lines gets the table of paired comparisons "
-                              "('' for none); auto: README.md for the study's own folder (docs/results), none for a "
-                              "side study's (docs/results-<name>)")
+    headline: str = arg("auto", "a page whose block between the HEADLINE lines gets the table of paired comparisons "
+                                "('' for none); auto: findings.md beside the study's own folder (docs/results), none "
+                                "for a side study's (docs/results-<name>)")
     reruns: str = arg("", "folder of runs trained and evaluated again on another machine, in the results' layout; "
                           "its README.md compares them with their first evaluation; default reproduction<-name>/ "
                           "beside results<-name>/ (one that does not exist: none)")
@@ -50,7 +50,7 @@ class ReportConfig:
 def main(argv: list[str] | None = None) -> int:
     config = parse_config(ReportConfig, argv, description=__doc__)
     try:
-        write_pages(config.results, page=config.page, readme=config.readme, reruns=config.reruns)
+        write_pages(config.results, page=config.page, headline_page=config.headline, reruns=config.reruns)
     except (OSError, ValueError) as exc:
         print(f"report.py: error: {exc}", file=sys.stderr)
         return 2

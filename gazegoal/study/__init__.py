@@ -26,7 +26,7 @@ The modules, one job each:
     compare.py             a comparison: the grid of runs per setting and seed, its datasets, its result
                            rows and the study's per-episode rows of each run (imports torch: it trains)
     pages.py               the results page and the page of runs trained again, as markdown
-    headline.py            README's headline block of the main comparisons
+    headline.py            the headline block of the main comparisons (docs/findings.md)
     report.py              every page of a results folder written from its files
     generalization.py      the generalisation study: the expert rule that admits a placement region,
                            success by region, G1-G4 per outside region

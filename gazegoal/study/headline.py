@@ -1,5 +1,5 @@
-"""README's headline: the short table of the study's main comparisons (H1-H3) that have run,
-written between the :data:`~gazegoal.study.study.HEADLINE` lines of the project's README, with the
+"""The study's headline: the short table of its main comparisons (H1-H3) that have run, written
+between the :data:`~gazegoal.study.study.HEADLINE` lines of the findings page (docs/findings.md), with the
 rows of a side study that joins it (:data:`~gazegoal.study.study.SIDE_STUDIES`)."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from .pages import in_order, learned_caveat
 from .study import HEADLINE, HYPOTHESES, SIDE_STUDIES, SOURCES, load_episode_rows, load_runs
 from .verdicts import comparisons
 
-HEADLINE_HYPOTHESES = ("H1", "H2", "H3")  # the main comparisons: README's columns (the rest on the results page)
+HEADLINE_HYPOTHESES = ("H1", "H2", "H3")  # the main comparisons: the headline's columns (the rest on the results page)
 
 
 def headline_side_studies(results: Path) -> list[dict]:
@@ -35,10 +35,10 @@ def headline_side_studies(results: Path) -> list[dict]:
 
 
 def headline(tested: list[dict], docs: str) -> list[str]:
-    """README's short table of the main comparisons that have run: a row per task and goal source
+    """The short table of the main comparisons that have run: a row per task and goal source
     (a side study's after the study's own of its task), a column per hypothesis with gaze - X, its
     interval and, where decided, the verdict after Holm; the footnotes under it. ``docs``: the folder
-    that holds hypotheses.md and the results folders, as seen from the README."""
+    that holds hypotheses.md and the results folders, as seen from the headline's page."""
     mark = {"learned": "learned †"}
     sides = {name: "‡" * (i + 1) for i, name in enumerate(dict.fromkeys(c["side"] for c in tested if "side" in c))}
     tasks = in_order({c["task"] for c in tested}, TASKS)
@@ -76,6 +76,6 @@ def replace_block(path: Path, block: list[str]) -> None:
     text = path.read_text()
     start, end = HEADLINE
     if text.count(start) != 1 or text.count(end) != 1 or text.index(end) < text.index(start):
-        raise ValueError(f"--readme {path}: expected one line {start!r} and, after it, one {end!r}")
+        raise ValueError(f"--headline {path}: expected one line {start!r} and, after it, one {end!r}")
     kept = text[:text.index(start) + len(start)], text[text.index(end):]
     write_atomic(path, lambda tmp: tmp.write_text("\n".join([kept[0], *block, kept[1]])))

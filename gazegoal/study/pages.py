@@ -29,7 +29,7 @@ def in_order(names, order) -> list[str]:
 def learned_caveat(hypotheses: str, short: bool = False) -> str:
     """What learned-goal rows carry beside them (docs/hypotheses.md, added 2026-12-16), linking to
     ``hypotheses`` (the page's path as seen from where the caveat is written); ``short``: in a line,
-    for README's headline."""
+    for the headline."""
     if short:
         return ("Learned goals ran on the placements bc.py's recipe was chosen on: not a clean test "
                 f"([why]({hypotheses}#design)).")

@@ -46,7 +46,7 @@ RUN_FIELDS = ("task", "setting", "goal_source", "seed", "run", "kept_epoch", "se
 # a learned-goal row's validation rollouts with its own source (--learned-starts validation), which
 # that evaluation alone writes and every later evaluation of the run keeps
 VALIDATION_FIELDS = ("valid_success", "valid_progress")
-# the lines around the headline table that train/report.py writes into the project's README
+# the lines around the headline table that train/report.py writes into the findings page (docs/findings.md)
 HEADLINE = ("<!-- headline: train/report.py writes the table below; do not edit by hand -->", "<!-- /headline -->")
 RELATIVE = "gaze relative"  # the generalisation study's gaze sub-goals on the relative goal input (G4)
 # the study's settings: what each fixes in its runs (TrainConfig fields), in the order pages list them
@@ -90,7 +90,7 @@ MAIN_SEEDS, SEEDS = 5, 3  # docs/hypotheses.md's replication: main comparisons o
 class SideStudy:
     """A study run beside the main one, in its own folder ``docs/results-<name>/`` (docs/hypotheses.md):
     what it is, the ``tasks`` and ``settings`` it plans (each at :func:`seeds_planned`'s seeds, with
-    each of :data:`SOURCES`); ``headline``: its comparisons join the study's in README's headline."""
+    each of :data:`SOURCES`); ``headline``: its comparisons join the study's in the headline."""
 
     about: str
     tasks: tuple[str, ...]
