@@ -1,6 +1,7 @@
 """The downstream study's results page, regenerated from its per-episode files.
 
-    python train/report.py      # docs/results/<task>/*.csv -> docs/results/README.md, its charts, docs/findings.md's headline
+    python train/report.py      # docs/results/<task>/*.csv -> docs/results/README.md, its charts and
+                                # docs/findings.md's headline
                                 # and docs/reproduction/<task>/*.csv -> docs/reproduction/README.md
                                 # and docs/results-generalization/<task>/*.csv -> its README.md and figures
 

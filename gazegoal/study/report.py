@@ -2,8 +2,8 @@
 trains or rolls out, so the pages are a function of the committed files.
 
 For a results folder, :func:`write_pages` writes its page; for the study's own folder also the
-headline block of the findings page (docs/findings.md), and the page of the generalisation study beside it; and the
-page of the runs trained again on another machine where their folder exists.
+headline block of the findings page (docs/findings.md) and the page of the generalisation study
+beside it; and the page of the runs trained again on another machine where their folder exists.
 """
 
 from __future__ import annotations
@@ -22,7 +22,8 @@ from .study import load_episode_rows, load_runs, side_of
 GENERALIZATION = "results-generalization"  # the generalisation study's folder, beside the first study's
 
 
-def write_pages(results: str | Path, page: str | Path = "", headline_page: str = "auto", reruns: str | Path = "") -> None:
+def write_pages(results: str | Path, page: str | Path = "", headline_page: str = "auto",
+                reruns: str | Path = "") -> None:
     """Write the page of ``results`` (default ``<results>/README.md``, its charts beside it) and,
     printing a line for each page written:
 
